@@ -201,6 +201,41 @@ class GapConfig:
     metric: str = "nugap"
     solver: str = "sdp"
     threshold: float = 0.2
+    #: Skip pairs the triangle inequality proves to be >= threshold (bounds stored instead).
+    prune: bool = False
+    #: Pivot models for the pruning bounds; 0 = automatic (about sqrt of the model count).
+    pivots: int = 0
+
+
+@dataclass(frozen=True)
+class UncertaintyConfig:
+    """Plant-parameter scenarios: scale factors of the inertia J and of the mass m.
+
+    Every grid point gets ``inertia_count * mass_count`` scenario models; a controller
+    must lie within the gap threshold of every scenario of each point it serves.
+    Scale factors are spaced evenly over each closed range (count 1: the midpoint).
+    The mass does not enter the attitude model of eq. 5; it moves the hover thrust and
+    with it the rotor room, so the controllers keep the tightest torque limits over the
+    mass scenarios.
+    """
+
+    inertia_scale: tuple = (1.0, 1.0)
+    inertia_count: int = 1
+    mass_scale: tuple = (1.0, 1.0)
+    mass_count: int = 1
+
+    @property
+    def n_scenarios(self) -> int:
+        """S."""
+        return self.inertia_count * self.mass_count
+
+    def scenarios(self) -> np.ndarray:
+        """Scale factors, shape (S, 2): [inertia_scale, mass_scale], inertia-major."""
+        def axis(lo, hi, n):
+            return np.array([0.5 * (lo + hi)]) if n == 1 else np.linspace(lo, hi, n)
+        ii, mm = np.meshgrid(axis(*self.inertia_scale, self.inertia_count),
+                             axis(*self.mass_scale, self.mass_count), indexing="ij")
+        return np.column_stack([ii.ravel(), mm.ravel()])
 
 
 @dataclass(frozen=True)
@@ -245,11 +280,22 @@ class BuildConfig:
     reduction_method: str = "exact"
     mpc: MpcConfig = MpcConfig()
     switching: SwitchingConfig = SwitchingConfig()
+    uncertainty: UncertaintyConfig | None = None
     source: str = "<embedded paper config>"
 
-    def with_overrides(self, *, solver=None, threshold=None, metric=None, method=None):
+    def vehicle_scenarios(self) -> list:
+        """The vehicle of every uncertainty scenario (the nominal vehicle alone without one)."""
+        if self.uncertainty is None:
+            return [self.vehicle]
+        v = self.vehicle
+        return [replace(v, inertia=v.inertia * si, mass=v.mass * sm)
+                for si, sm in self.uncertainty.scenarios()]
+
+    def with_overrides(self, *, solver=None, threshold=None, metric=None, method=None, prune=None):
         """A copy with CLI-level overrides applied (and validated)."""
         cfg = self
+        if prune is not None:
+            cfg = replace(cfg, gap=replace(cfg.gap, prune=bool(prune)))
         if solver is not None:
             _check_enum("gap.solver", solver, ("sdp", "hamiltonian"))
             cfg = replace(cfg, gap=replace(cfg.gap, solver=solver))
@@ -298,15 +344,23 @@ class BuildConfig:
             mpc["roll_bounds_deg"] = [float(x) for x in m.roll_bounds_deg]
         if m.pitch_bounds_deg is not None:
             mpc["pitch_bounds_deg"] = [float(x) for x in m.pitch_bounds_deg]
-        return {
+        out = {
             "vehicle": vehicle,
             "envelope": envelope,
             "model": {"sample_time": self.sample_time},
-            "gap": {"metric": g.metric, "solver": g.solver, "threshold": g.threshold},
+            "gap": {"metric": g.metric, "solver": g.solver, "threshold": g.threshold,
+                    "prune": g.prune, "pivots": g.pivots},
             "reduction": {"method": self.reduction_method},
             "mpc": mpc,
             "switching": {"lam": s.lam, "mode": s.mode, "hysteresis_deg": s.hysteresis_deg},
         }
+        if self.uncertainty is not None:
+            u = self.uncertainty
+            out["uncertainty"] = {
+                "inertia_scale": [float(x) for x in u.inertia_scale], "inertia_count": u.inertia_count,
+                "mass_scale": [float(x) for x in u.mass_scale], "mass_count": u.mass_count,
+            }
+        return out
 
     def to_toml(self) -> str:
         """The complete config as canonical TOML text (stable key order, repr floats)."""
@@ -577,7 +631,10 @@ def _semantic(d: dict, source: str) -> BuildConfig:
         metric=g.get("metric", "nugap"),
         solver=g.get("solver", "sdp"),
         threshold=_check_open_unit("gap.threshold", g.get("threshold", 0.2)),
+        prune=g.get("prune", False),
+        pivots=_pivots("gap.pivots", g.get("pivots", 0)),
     )
+    uncertainty = _uncertainty(d["uncertainty"], vehicle) if "uncertainty" in d else None
 
     m = d.get("mpc", {})
     horizon = m.get("horizon", 5)
@@ -619,8 +676,43 @@ def _semantic(d: dict, source: str) -> BuildConfig:
         reduction_method=d.get("reduction", {}).get("method", "exact"),
         mpc=mpc,
         switching=switching,
+        uncertainty=uncertainty,
         source=source,
     )
+
+
+def _pivots(path, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(path, f"must be an integer (0 = automatic), got {value!r}")
+    if not 0 <= value <= 10_000:
+        raise ConfigError(path, f"must lie in 0..10000 (0 = automatic), got {value}")
+    return value
+
+
+def _uncertainty(u: dict, vehicle: VehicleConfig) -> UncertaintyConfig:
+    """[uncertainty]: scale ranges in (0, 100], counts >= 1; every mass scenario must hover."""
+    out = {}
+    for name in ("inertia", "mass"):
+        lo, hi = _range(f"uncertainty.{name}_scale", u.get(f"{name}_scale", [1.0, 1.0]), 0.0, 100.0,
+                        lo_open=True, what="(scale factor)")
+        n = _count(f"uncertainty.{name}_count", u.get(f"{name}_count", 1))
+        if n > 1 and lo == hi:
+            raise ConfigError(f"uncertainty.{name}_scale", f"a range of zero width needs {name}_count = 1")
+        out[f"{name}_scale"], out[f"{name}_count"] = (lo, hi), n
+    cfg = UncertaintyConfig(**out)
+    if cfg.n_scenarios > 1000:
+        raise ConfigError("uncertainty", f"inertia_count * mass_count must be <= 1000, got {cfg.n_scenarios}")
+    if vehicle.torque_bounds is None:
+        w2lo, w2hi = vehicle.rotor_speed_min**2, vehicle.rotor_speed_max**2
+        for sm in (cfg.mass_scale[0], cfg.mass_scale[1]):
+            h = replace(vehicle, mass=vehicle.mass * sm).hover_rotor_speed_sq
+            if not w2lo < h < w2hi:
+                raise ConfigError(
+                    "uncertainty.mass_scale",
+                    f"at mass scale {sm:g} the rotors cannot hover: hover speed {math.sqrt(h):.1f} rad/s "
+                    f"must lie strictly between {vehicle.rotor_speed_min:g} and "
+                    f"{vehicle.rotor_speed_max:g} rad/s")
+    return cfg
 
 
 # ----------------------------------------------------------------------------- TOML out
