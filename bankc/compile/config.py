@@ -520,10 +520,11 @@ def _matrix(path: str, value, n: int) -> np.ndarray:
 
 
 def _check_psd(path: str, mat: np.ndarray, *, strict: bool) -> None:
-    if not np.allclose(mat, mat.T, rtol=0, atol=1e-12 * max(1.0, np.abs(mat).max())):
+    # tolerances relative to the matrix's own size: the check is the same in any units
+    if not np.allclose(mat, mat.T, rtol=0, atol=1e-12 * np.abs(mat).max()):
         raise ConfigError(path, "must be symmetric")
     eig = np.linalg.eigvalsh(mat)
-    scale = max(1.0, np.abs(eig).max())
+    scale = np.abs(eig).max()
     if strict and eig.min() <= 1e-12 * scale:
         raise ConfigError(path, f"must be positive definite; smallest eigenvalue {eig.min():.6g}")
     if not strict and eig.min() < -1e-12 * scale:
@@ -585,7 +586,7 @@ def _semantic(d: dict, source: str) -> BuildConfig:
         h = vehicle.hover_rotor_speed_sq
         if not wmin**2 < h < wmax**2:
             raise ConfigError(
-                "vehicle.rotor_speed_max",
+                "vehicle.rotor_speed_min" if h <= wmin**2 else "vehicle.rotor_speed_max",
                 f"the rotors cannot hover: hover speed {math.sqrt(h):.1f} rad/s must lie strictly "
                 f"between rotor_speed_min {wmin:g} and rotor_speed_max {wmax:g} rad/s",
             )
