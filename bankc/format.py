@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 FORMAT_NAME = "bankc-bank"
-FORMAT_VERSION = "1.0"
+FORMAT_VERSION = "1.1"
 SUPPORTED_MAJOR = 1
 
 #: Root attributes.
@@ -88,7 +88,10 @@ def _i(path, kind, shape, units, doc, **kw):
     return Item(path, kind, tuple(shape), units, doc, **kw)
 
 
-#: Every element of a format 1.0 bank.
+#: Every element of a format 1.1 bank. Symbols: M grid points, S uncertainty scenarios per
+#: point, K = M * S models (model k = point * S + scenario; K = M without scenarios), Mr
+#: controllers. 1.1 added the optional scenario, pruning and worst-case elements; a 1.0
+#: bank is a 1.1 bank without them.
 LAYOUT: tuple[Item, ...] = (
     # --- provenance -------------------------------------------------------------
     _i("/provenance@bankc_version", "str", (), "", "bankc version that wrote the file", digest=False),
@@ -112,20 +115,31 @@ LAYOUT: tuple[Item, ...] = (
     _i("/envelope/roll_values", "f8", ("n_roll",), "rad", "grid roll values (kind 'grid'; else empty)"),
     _i("/envelope/pitch_values", "f8", ("n_pitch",), "rad", "grid pitch values (kind 'grid'; else empty)"),
     _i("/envelope@roll_periodic", "bool", (), "", "roll grid spans the full circle (wraps)"),
+    _i("/envelope/scenarios", "f8", ("S", 2), "1",
+       "uncertainty scenarios [inertia scale, mass scale] (absent: one nominal scenario)", required=False),
     # --- linear models of every grid point --------------------------------------
     _i("/models/sample_time", "f8", (), "s", "sample time Ts (ZOH)"),
-    _i("/models/A", "f8", ("M", 6, 6), "mixed", "discrete A_m of every grid point (eq. 7)"),
-    _i("/models/B", "f8", ("M", 6, 3), "mixed", "discrete B_m of every grid point (eq. 7)"),
-    _i("/models/A_continuous", "f8", ("M", 6, 6), "mixed", "continuous Jacobian df/dx of eq. 5"),
-    _i("/models/B_continuous", "f8", ("M", 6, 3), "mixed", "continuous Jacobian df/du of eq. 5"),
+    _i("/models/A", "f8", ("K", 6, 6), "mixed", "discrete A_m of every model (eq. 7)"),
+    _i("/models/B", "f8", ("K", 6, 3), "mixed", "discrete B_m of every model (eq. 7)"),
+    _i("/models/A_continuous", "f8", ("K", 6, 6), "mixed", "continuous Jacobian df/dx of eq. 5"),
+    _i("/models/B_continuous", "f8", ("K", 6, 3), "mixed", "continuous Jacobian df/du of eq. 5"),
     # --- gap analysis -----------------------------------------------------------
-    _i("/gap/matrix", "f8", ("M", "M"), "1", "pairwise gap (symmetric, zero diagonal)"),
-    _i("/gap/peak_frequency", "f8", ("M", "M"), "rad/sample", "frequency of the peak (nu-gap); NaN if n/a"),
+    _i("/gap/matrix", "f8", ("K", "K"), "1",
+       "pairwise gap of the models (symmetric, zero diagonal); a lower bound where /gap/computed is false"),
+    _i("/gap/peak_frequency", "f8", ("K", "K"), "rad/sample", "frequency of the peak (nu-gap); NaN if n/a"),
+    _i("/gap/computed", "bool", ("K", "K"), "",
+       "true where the gap was solved, false where pruning stored a triangle-inequality lower bound "
+       "(>= threshold); absent: all solved", required=False),
+    _i("/gap/pivots", "i8", ("n_pivots",), "", "models whose gaps gave the pruning bounds", required=False),
     _i("/gap@metric", "str", (), "", "'nugap' or 'gap'"),
     _i("/gap@solver", "str", (), "", "'sdp' or 'hamiltonian'"),
     _i("/gap@threshold", "f8", (), "1", "threshold delta_th"),
     # --- reduction ----------------------------------------------------------------
     _i("/reduction/representatives", "i8", ("Mr",), "", "grid index of each controller's model"),
+    _i("/reduction/representative_models", "i8", ("Mr",), "",
+       "model index of each controller's model (absent: equal to the grid index)", required=False),
+    _i("/reduction/worst_case_gap", "f8", ("M",), "1",
+       "gap from each point's controller model to the farthest scenario model of the point", required=False),
     _i("/reduction/assignment", "i8", ("M",), "", "controller index serving each grid point"),
     _i("/reduction/coverage_radius", "f8", ("Mr",), "1", "largest gap from a representative to its points"),
     _i("/reduction@method", "str", (), "", "'exact', 'greedy' or 'sequential'"),
@@ -239,7 +253,8 @@ def canonical_digest(values: dict, paths=None) -> str:
 
 
 #: Symbolic dimensions of :data:`LAYOUT`: the smallest value of each.
-SYMBOLS = {"M": 1, "Mr": 1, "N": 1, "n_roll": 0, "n_pitch": 0, "ni": 0, "nc": 0}
+SYMBOLS = {"M": 1, "K": 1, "S": 1, "Mr": 1, "N": 1, "n_roll": 0, "n_pitch": 0, "ni": 0, "nc": 0,
+           "n_pivots": 1}
 
 #: Layout kind -> the manifest dtype kinds a reader accepts for it (integers widen to f8).
 DTYPE_KINDS = {"f8": ["float", "int", "uint"], "i8": ["int", "uint"], "str": ["string"], "bool": ["bool"]}

@@ -104,9 +104,63 @@ class BankView:
     unknown: tuple = ()
 
     @property
-    def gap_matrix(self) -> np.ndarray:
-        """Pairwise gaps, shape (M, M)."""
+    def n_scenarios(self) -> int:
+        """S, uncertainty scenarios per grid point (1 without uncertainty axes)."""
+        sc = self.values.get("/envelope/scenarios")
+        return 1 if sc is None else int(np.shape(sc)[0])
+
+    @property
+    def scenarios(self) -> np.ndarray:
+        """[inertia scale, mass scale] of each scenario, shape (S, 2)."""
+        sc = self.values.get("/envelope/scenarios")
+        return np.array([[1.0, 1.0]]) if sc is None else np.asarray(sc, dtype=float)
+
+    @property
+    def nominal_scenario(self) -> int:
+        """The scenario nearest the nominal vehicle (scales 1, 1): the one point-level views show."""
+        return int(np.argmin(np.abs(np.log(self.scenarios)).sum(axis=1)))
+
+    @property
+    def model_gap_matrix(self) -> np.ndarray:
+        """Pairwise gaps of all K = M * S models, shape (K, K) (bounds where not computed)."""
         return self.values["/gap/matrix"]
+
+    @property
+    def model_computed(self) -> np.ndarray:
+        """True where the model gap was solved (not a pruning bound), shape (K, K)."""
+        c = self.values.get("/gap/computed")
+        return np.ones(self.model_gap_matrix.shape, dtype=bool) if c is None else np.asarray(c, dtype=bool)
+
+    def _points(self, arr: np.ndarray) -> np.ndarray:
+        S, s0 = self.n_scenarios, self.nominal_scenario
+        return arr if S == 1 else arr[s0::S, s0::S]
+
+    @property
+    def gap_matrix(self) -> np.ndarray:
+        """Pairwise gaps of the grid models, shape (M, M) (the nominal scenario when S > 1)."""
+        return self._points(self.model_gap_matrix)
+
+    @property
+    def computed(self) -> np.ndarray:
+        """:attr:`model_computed` of the grid models, shape (M, M)."""
+        return self._points(self.model_computed)
+
+    @property
+    def worst_case(self) -> np.ndarray:
+        """W[i, k]: largest gap from model k to a scenario model of point i, shape (M, K)."""
+        from bankc.compile.reduce import worst_case
+
+        return worst_case(self.model_gap_matrix, self.n_scenarios)
+
+    @property
+    def representative_models(self) -> np.ndarray:
+        """Model index of each controller's model, shape (Mr,)."""
+        r = self.values.get("/reduction/representative_models")
+        return self.bank.representatives if r is None else np.asarray(r, dtype=np.int64)
+
+    def point_model(self, j: int) -> int:
+        """Model index of grid point j in the nominal scenario."""
+        return int(j) * self.n_scenarios + self.nominal_scenario
 
     @property
     def assignment(self) -> np.ndarray:
@@ -324,10 +378,11 @@ def review(view: BankView) -> tuple[list[Problem], list[str]]:
     """
     v = view.values
     b = view.bank
-    G = view.gap_matrix
+    G = view.model_gap_matrix
     th = view.threshold
     Ts = b.sample_time
-    reps, assign = b.representatives, b.assignment
+    S = view.n_scenarios
+    reps, assign = view.representative_models, b.assignment
     M, Mr = view.n_points, view.n_controllers
     ops = view.operating_points_deg
     problems: list[Problem] = []
@@ -366,15 +421,32 @@ def review(view: BankView) -> tuple[list[Problem], list[str]]:
         problems.append(Problem("/reduction/coverage_radius",
                                 f"wrong shape; expected ({Mr},) instead of {radius.shape}"))
     elif np.all(np.isfinite(G)):
+        WC = view.worst_case
         for c in range(Mr):
-            want = float(G[reps[c], assign == c].max())
+            want = float(WC[assign == c, reps[c]].max())
             if not _close(float(radius[c]), want):
                 problems.append(Problem("/reduction/coverage_radius",
                                         f"controller {c}: stored {radius[c]!r}, but the largest gap from "
                                         f"its representative to the points it serves is {want!r}"))
                 break
-        d = G[:, reps]  # (M, Mr)
+        d = WC[:, reps]  # (M, Mr): worst case over each point's scenarios
         own = d[np.arange(M), assign]
+        stored = v.get("/reduction/worst_case_gap")
+        if stored is not None and not np.allclose(stored, own, rtol=RECOMPUTE_RTOL, atol=0.0):
+            i = int(np.argmax(np.abs(stored - own)))
+            problems.append(Problem("/reduction/worst_case_gap", f"point {i}: stored {stored[i]!r}, the "
+                                    f"gap matrix gives {own[i]!r}"))
+        if "/gap/computed" in v:
+            comp = view.model_computed
+            K = G.shape[0]
+            n_bound = int((~np.triu(comp, 1))[np.triu_indices(K, 1)].sum())
+            low = ~comp & (G < th)
+            if low.any():
+                i, j = (int(x) for x in np.argwhere(low)[0])
+                problems.append(Problem("/gap/computed", f"[{i}, {j}] is a pruning bound below the "
+                                        f"threshold ({G[i, j]!r}): the reduction needed its value"))
+            notes.append(f"{n_bound} of {K * (K - 1) // 2} model pairs were pruned: their entries are "
+                         f"triangle-inequality lower bounds >= threshold, not gaps")
         far = np.flatnonzero(own >= th)
         if far.size:
             i = int(far[np.argmax(own[far])])
@@ -394,7 +466,7 @@ def review(view: BankView) -> tuple[list[Problem], list[str]]:
             c = int(np.flatnonzero(np.any(v[f"/controllers/{name}"] != v[f"/models/{name}"][reps],
                                           axis=(1, 2)))[0])
             problems.append(Problem(f"/controllers/{name}", f"controller {c}: prediction model differs "
-                                    f"from /models/{name} of its representative (grid point {reps[c]})"))
+                                    f"from /models/{name} of its representative (model {reps[c]})"))
     rho, tau, own_tau = (v["/controllers/health_spectral_radius"], v["/controllers/health_time_constant"],
                          v["/controllers/health_own_time_constant"])
     served = assign[None, :] == np.arange(Mr)[:, None]  # (Mr, M)
@@ -406,7 +478,8 @@ def review(view: BankView) -> tuple[list[Problem], list[str]]:
             problems.append(Problem(key, f"[{c}, {j}] is {what}"))
     if not any(p.key.startswith("/controllers/health") for p in problems if p.key):
         for c, j in np.argwhere(served):
-            want = _health_rho(v["/models/A"][j], v["/models/B"][j], b.K0[c])
+            want = max(_health_rho(v["/models/A"][k], v["/models/B"][k], b.K0[c])
+                       for k in range(j * S, (j + 1) * S))
             if not _close(float(rho[c, j]), want):
                 problems.append(Problem("/controllers/health_spectral_radius",
                                         f"[{c}, {j}] is {rho[c, j]!r}, recomputed {want!r}"))
@@ -424,7 +497,7 @@ def review(view: BankView) -> tuple[list[Problem], list[str]]:
                 break
     slow = []
     for c in range(Mr):
-        r, p = ops[reps[c]]
+        r, p = ops[b.representatives[c]]
         rmax, tmax = _row_max(rho[c]), _row_max(tau[c])
         if rmax >= 1.0:
             notes.append(f"controller {c} (roll {r:.1f}, pitch {p:.1f} deg): unstable closed loop on a "
@@ -479,7 +552,9 @@ def summary(view: BankView) -> dict:
         ``created_utc``, ``config_sha256``), ``vehicle`` (SI units in the key names),
         ``envelope`` (kind, ranges and axes in deg, ``roll_periodic``), ``sample_time_s``,
         ``M``, ``M_reduced``, ``metric``, ``solver``, ``threshold``, ``method``,
-        ``coverage_radius`` (the largest), ``horizon``, ``torque_min_Nm``, ``torque_max_Nm``
+        ``coverage_radius`` (the largest), ``scenarios`` ([inertia scale, mass scale] each),
+        ``worst_case_gap`` (per grid point; empty without scenarios), ``pairs_total``,
+        ``pairs_computed`` (the rest are pruning bounds), ``horizon``, ``torque_min_Nm``, ``torque_max_Nm``
         (the torque box), ``input_rows`` (number ni of rotor-limit rows on each input),
         ``switching`` (``lam``, ``mode``, ``hysteresis_deg``), ``max_spectral_radius``,
         ``slowest_time_constant_s``, ``controllers`` (one dict per controller: ``index``,
@@ -527,6 +602,10 @@ def summary(view: BankView) -> dict:
         "threshold": view.threshold,
         "method": str(v["/reduction@method"]),
         "coverage_radius": float(np.max(v["/reduction/coverage_radius"])),
+        "scenarios": view.scenarios.tolist(),
+        "worst_case_gap": [float(x) for x in v.get("/reduction/worst_case_gap", [])],
+        "pairs_total": int(view.model_gap_matrix.shape[0] * (view.model_gap_matrix.shape[0] - 1) // 2),
+        "pairs_computed": int(np.triu(view.model_computed, 1).sum()),
         "horizon": int(b.horizon),
         "torque_min_Nm": [float(x) for x in b.u_min],
         "torque_max_Nm": [float(x) for x in b.u_max],
@@ -742,8 +821,8 @@ def nearest_point(view: BankView, roll_deg: float, pitch_deg: float) -> int:
 
 
 def _system(view: BankView, j: int):
-    v = view.values
-    return (v["/models/A"][j], v["/models/B"][j], np.eye(fmt.NX), np.zeros((fmt.NX, fmt.NU)))
+    v, k = view.values, view.point_model(j)
+    return (v["/models/A"][k], v["/models/B"][k], np.eye(fmt.NX), np.zeros((fmt.NX, fmt.NU)))
 
 
 def pair(view: BankView, first, second) -> dict:
@@ -788,6 +867,7 @@ def pair(view: BankView, first, second) -> dict:
         "solver": solver,
         "gap": float(value),
         "stored_gap": float(view.gap_matrix[idx[0], idx[1]]),
+        "stored_is_bound": not bool(view.computed[idx[0], idx[1]]),
         "peak_frequency_rad_per_sample": _num(w),
         "peak_frequency_hz": _num(w / (2 * math.pi * b.sample_time)),
         "same_controller": points[0]["controller"] == points[1]["controller"],
@@ -820,7 +900,7 @@ def near_threshold(view: BankView, k: int) -> list[dict]:
         raise ValueError(f"k must be >= 1, got {k}")
     G, a, th = view.gap_matrix, view.assignment, view.threshold
     i, j = np.triu_indices(view.n_points, 1)
-    cross = a[i] != a[j]
+    cross = (a[i] != a[j]) & view.computed[i, j]  # pruning bounds are not gaps
     i, j = i[cross], j[cross]
     margin = G[i, j] - th
     order = np.lexsort((j, i, np.abs(margin)))[:k]
@@ -1015,11 +1095,11 @@ def _metric_label(view: BankView) -> str:
 
 def _plot_gap_matrix(view: BankView, path: Path) -> np.ndarray:
     order = heatmap_order(view.assignment, view.representatives)
-    G = view.gap_matrix[np.ix_(order, order)]
+    G = np.where(view.computed, view.gap_matrix, np.nan)[np.ix_(order, order)]  # bounds: blank
     a = view.assignment[order]
     fig = _figure()
     ax = fig.add_axes((0.1, 0.1, 0.72, 0.8))
-    im = ax.imshow(G, cmap="viridis", vmin=0.0, vmax=max(float(G.max()), view.threshold),
+    im = ax.imshow(G, cmap="viridis", vmin=0.0, vmax=max(float(np.nanmax(G)), view.threshold),
                    interpolation="nearest", origin="upper")
     borders = np.flatnonzero(np.diff(a)) + 0.5
     for x in borders:
@@ -1033,8 +1113,15 @@ def _plot_gap_matrix(view: BankView, path: Path) -> np.ndarray:
     ax.set_yticks(centers[::step], [str(int(a[s])) for s in starts[::step]], fontsize=7)
     ax.set_xlabel("grid points grouped by controller (controller index)")
     ax.set_ylabel("grid points grouped by controller (controller index)")
+    extra = []
+    if view.n_scenarios > 1:
+        si, sm = view.scenarios[view.nominal_scenario]
+        extra.append(f"scenario inertia x{si:g}, mass x{sm:g}")
+    if not view.computed.all():
+        extra.append("white: pruned, gap >= threshold")
     ax.set_title(f"{_metric_label(view)} matrix, ordered by cluster "
-                 f"(M = {view.n_points}, M' = {view.n_controllers}, threshold {view.threshold:g})")
+                 f"(M = {view.n_points}, M' = {view.n_controllers}, threshold {view.threshold:g})"
+                 + ("\n" + "; ".join(extra) if extra else ""))
     cax = fig.add_axes((0.85, 0.1, 0.03, 0.8))
     cb = fig.colorbar(im, cax=cax)
     cb.set_label(f"{_metric_label(view)} between grid models")
@@ -1105,6 +1192,8 @@ def _plot_cluster_map(view: BankView, path: Path) -> None:
 def _plot_histogram(view: BankView, path: Path) -> None:
     G, a = view.gap_matrix, view.assignment
     i, j = np.triu_indices(view.n_points, 1)
+    keep = view.computed[i, j]  # pruning bounds are not gaps
+    i, j = i[keep], j[keep]
     same = a[i] == a[j]
     fig = _figure()
     ax = fig.add_axes((0.1, 0.1, 0.85, 0.8))
@@ -1151,6 +1240,30 @@ def _plot_coverage(view: BankView, path: Path) -> None:
     _save(fig, path)
 
 
+def _plot_worst_case(view: BankView, path: Path) -> None:
+    """Worst-case gap over the uncertainty scenarios of each grid point (grid banks)."""
+    b = view.bank
+    wc = np.asarray(view.values["/reduction/worst_case_gap"], dtype=float)
+    fig = _figure()
+    ax = fig.add_axes((0.1, 0.1, 0.72, 0.8))
+    if b.envelope_kind == "grid":
+        r, p = np.rad2deg(b.roll_values), np.rad2deg(b.pitch_values)
+        im = ax.pcolormesh(_cell_edges(r), _cell_edges(p), wc.reshape(r.size, p.size).T, cmap="magma",
+                           vmin=0.0, vmax=view.threshold)
+        ax.set_xlabel("roll (deg)")
+        ax.set_ylabel("pitch (deg)")
+    else:
+        ops = view.operating_points_deg
+        im = ax.scatter(ops[:, 0], ops[:, 1], c=wc, cmap="magma", vmin=0.0, vmax=view.threshold, s=80)
+        ax.set_xlabel("roll (deg)")
+        ax.set_ylabel("pitch (deg)")
+    ax.set_title(f"worst-case {_metric_label(view)} from each point's controller model to its "
+                 f"{view.n_scenarios} scenarios (max {wc.max():.4f}, threshold {view.threshold:g})")
+    cax = fig.add_axes((0.85, 0.1, 0.03, 0.8))
+    fig.colorbar(im, cax=cax).set_label(f"worst-case {_metric_label(view)}")
+    _save(fig, path)
+
+
 def plot_bank(view: BankView, folder) -> Figures:
     """Write the review figures of a bank as PNG (matplotlib, Agg canvas).
 
@@ -1165,7 +1278,9 @@ def plot_bank(view: BankView, folder) -> Figures:
     * ``gap_histogram.png``: pairwise gaps, same-controller and cross-controller pairs
       stacked, with the threshold line;
     * ``coverage_radius.png``: each controller's coverage radius with the threshold and
-      the number of points it serves.
+      the number of points it serves;
+    * ``worst_case_gap.png`` (banks with uncertainty scenarios only): the worst-case gap
+      over the scenarios of each grid point, on the roll/pitch grid.
 
     Parameters
     ----------
@@ -1185,4 +1300,7 @@ def plot_bank(view: BankView, folder) -> Figures:
     _plot_cluster_map(view, files["cluster_map"])
     _plot_histogram(view, files["gap_histogram"])
     _plot_coverage(view, files["coverage_radius"])
+    if view.n_scenarios > 1:
+        files["worst_case_gap"] = out / "worst_case_gap.png"
+        _plot_worst_case(view, files["worst_case_gap"])
     return Figures(files, order)

@@ -31,7 +31,7 @@ def small_bank(tmp_path_factory):
 def test_layout_units_checksums_and_digest(small_bank):
     path, res = small_bank
     vals, root = _read_all(path)
-    assert root[fmt.ATTR_FORMAT] == "bankc-bank" and root[fmt.ATTR_VERSION] == "1.0"
+    assert root[fmt.ATTR_FORMAT] == "bankc-bank" and root[fmt.ATTR_VERSION] == fmt.FORMAT_VERSION
     missing = [it.path for it in fmt.LAYOUT if it.required and it.path not in vals]
     assert not missing
     assert fmt.canonical_digest(vals) == root[fmt.ATTR_DIGEST] == res.content_digest

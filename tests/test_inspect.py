@@ -232,7 +232,7 @@ def _spec_digest(vals):
 
 def test_digest_follows_the_prose_spec(bank, truth):
     vals, root = truth
-    assert set(vals) == {it.path for it in fmt.LAYOUT}
+    assert set(vals) == {it.path for it in fmt.LAYOUT if it.required}
     assert _spec_digest(vals) == root[fmt.ATTR_DIGEST]
     changed = dict(vals, **{"/gap@threshold": 0.25})
     assert _spec_digest(changed) != root[fmt.ATTR_DIGEST]

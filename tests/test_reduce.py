@@ -64,6 +64,7 @@ def test_exact_breaks_ties_toward_smallest_total_gap():
 
 def test_assign_nearest_coverage_radius():
     D = np.array([[0, 0.1, 0.5], [0.1, 0, 0.4], [0.5, 0.4, 0]])
-    a, r = assign_nearest(D, np.array([0, 2]))
+    a, r, w = assign_nearest(D, np.array([0, 2]))
     np.testing.assert_array_equal(a, [0, 0, 1])
     np.testing.assert_allclose(r, [0.1, 0.0])
+    np.testing.assert_allclose(w, [0.0, 0.1, 0.0])

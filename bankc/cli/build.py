@@ -20,7 +20,14 @@ def _table(summary: dict) -> str:
         f"  output            {s['path']}",
         f"  models M -> M'    {s['M']} -> {s['M_reduced']}   ({s['method']}; "
         + ", ".join(f"{k} {v}" for k, v in s["reduction_alternatives"].items()) + ")",
-        f"  metric / solver   {s['metric']} / {s['solver']}",
+    ]
+    if s["scenarios"] > 1:
+        lines.append(f"  scenarios         {s['scenarios']} per grid point ({s['models']} models); "
+                     f"worst-case gap {s['worst_case_gap']:.4f}")
+    lines += [
+        f"  metric / solver   {s['metric']} / {s['solver']}  ({s['executor']} executor)",
+        f"  pairs solved      {s['pairs_computed']} of {s['pairs_total']}"
+        + (f"  (pruned by the triangle inequality through {s['pivots']} pivots)" if s["pivots"] else ""),
         f"  threshold         {s['threshold']:g}",
         f"  coverage radius   {s['coverage_radius']:.4f}",
         f"  torque bounds     +-[{', '.join(f'{x:.4g}' for x in s['torque_bounds_Nm'])}] N*m"
@@ -46,6 +53,11 @@ def build_command(
     threshold: Optional[float] = typer.Option(None, help="Override gap.threshold, in (0, 1)."),
     metric: Optional[str] = typer.Option(None, help="Override gap.metric: nugap | gap."),
     method: Optional[str] = typer.Option(None, help="Override reduction.method: exact | greedy | sequential."),
+    prune: Optional[bool] = typer.Option(None, "--prune/--no-prune",
+                                         help="Override gap.prune: skip pairs the triangle inequality rules out."),
+    executor: str = typer.Option("local", help="Where the gap pairs are solved: local | dask."),
+    scheduler: Optional[str] = typer.Option(None, help="Dask scheduler address, e.g. tcp://host:8786 "
+                                            "(with --executor dask)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress and no table."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object on stdout."),
 ):
@@ -63,11 +75,18 @@ def build_command(
     if jobs < 1:
         typer.echo("error: --jobs: must be >= 1, got %d" % jobs, err=True)
         raise typer.Exit(2)
+    if executor not in ("local", "dask"):
+        typer.echo(f"error: --executor: must be local or dask, got {executor!r}", err=True)
+        raise typer.Exit(2)
+    if (executor == "dask") != (scheduler is not None):
+        typer.echo("error: --scheduler: give it with --executor dask, and only then", err=True)
+        raise typer.Exit(2)
     chatty = not quiet and not as_json
     log = (lambda msg: typer.echo(msg, err=True)) if chatty else None
     try:
         res = build_bank(config, output, jobs=jobs, solver=solver, threshold=threshold, metric=metric,
-                         method=method, progress=not quiet, log=log)
+                         method=method, prune=prune, executor=executor, scheduler=scheduler,
+                         progress=not quiet, log=log)
     except ConfigError as exc:
         typer.echo(f"error: bad config: {exc}", err=True)
         raise typer.Exit(2) from None

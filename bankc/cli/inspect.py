@@ -64,10 +64,19 @@ def _summary_text(s: dict) -> None:
         f"models      M = {s['M']} -> M' = {s['M_reduced']}  (reduction {s['method']})",
         f"gap         {s['metric']} ({s['solver']} solver), threshold {s['threshold']:g}, coverage radius "
         f"{s['coverage_radius']:.4f} (margin {margin:.4f})",
+        f"pairs       {s['pairs_computed']} of {s['pairs_total']} solved"
+        + ("" if s["pairs_computed"] == s["pairs_total"] else
+           " (the rest pruned: triangle-inequality bounds >= threshold)"),
         "torque      box [" + ", ".join(f"{lo:.4g}..{hi:.4g}" for lo, hi in zip(s["torque_min_Nm"], s["torque_max_Nm"]))
         + "] N*m" + (f" and {s['input_rows']} rotor-limit rows on each input" if s["input_rows"] else ""),
         f"switching   lambda {s['switching']['lam']:g}, mode {s['switching']['mode']}, hysteresis "
         f"{s['switching']['hysteresis_deg']:g} deg",
+    ]
+    if len(s["scenarios"]) > 1:
+        sc = ", ".join(f"J x{a:g} m x{b:g}" for a, b in s["scenarios"])
+        lines.append(f"scenarios   {len(s['scenarios'])} per grid point: {sc}")
+        lines += _worst_case_grid(s)
+    lines += [
         "",
         "controllers (health over the grid models each one serves; rho: closed-loop spectral radius,",
         "             tau: slowest time constant)",
@@ -87,6 +96,20 @@ def _summary_text(s: dict) -> None:
         _problem(f"[{key}] {msg}" if key else msg)
     for w in s["warnings"]:
         _warn(w)
+
+
+def _worst_case_grid(s: dict) -> list:
+    """The worst-case gap of every grid point over its scenarios: a roll x pitch table."""
+    wc, env = s["worst_case_gap"], s["envelope"]
+    lines = [f"worst case  max {max(wc):.4f} over the scenarios of each grid point (threshold {s['threshold']:g})"]
+    if env["kind"] != "grid" or len(env["pitch_values_deg"]) > 16:
+        return lines
+    pv, rv = env["pitch_values_deg"], env["roll_values_deg"]
+    lines.append("  roll\\pitch " + " ".join(f"{p:6.1f}" for p in pv))
+    for i, r in enumerate(rv):
+        row = wc[i * len(pv):(i + 1) * len(pv)]
+        lines.append(f"  {r:10.1f} " + " ".join(f"{x:6.3f}" for x in row))
+    return lines
 
 
 def _pair_text(p: dict) -> None:

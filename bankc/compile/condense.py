@@ -179,15 +179,19 @@ def condense(
     input_rows: np.ndarray | None = None,
     input_min: np.ndarray | None = None,
     input_max: np.ndarray | None = None,
+    n_scenarios: int = 1,
 ) -> Controllers:
     """Condensed QP matrices and health figures of every representative.
 
     Parameters
     ----------
-    models_A, models_B : ndarray, shapes (M, 6, 6), (M, 6, 3)
-        All grid models.
+    models_A, models_B : ndarray, shapes (K, 6, 6), (K, 6, 3)
+        All models, K = M * S (model k = point * S + scenario).
     representatives : ndarray of int, shape (Mr,)
+        Model index of each controller's model.
     assignment : ndarray of int, shape (M,)
+        Controller serving each grid point; its health figure there is the worst over the
+        point's S scenario models.
     horizon : int
         N.
     Q, R : ndarray, shapes (6, 6), (3, 3)
@@ -204,6 +208,8 @@ def condense(
     input_min, input_max : ndarray, shape (ni,), optional
         N*m; required with ``input_rows``. u = 0 must satisfy them (the runtime's fallbacks
         scale a torque toward 0 to enter the polytope).
+    n_scenarios : int
+        S.
 
     Returns
     -------
@@ -219,7 +225,8 @@ def condense(
     N = horizon
     G, g_lo, g_hi = _input_rows(input_rows, input_min, input_max)
     reps = np.asarray(representatives)
-    Mr, M = reps.size, models_A.shape[0]
+    S = int(n_scenarios)
+    Mr, M = reps.size, assignment.shape[0]
     out = {k: [] for k in ("A", "B", "Q", "R", "P", "Phi", "Gamma", "H", "F", "K0")}
     rho = np.full((Mr, M), np.nan)
     tau = np.full((Mr, M), np.nan)
@@ -232,7 +239,9 @@ def condense(
             out[k].append(v)
         own[c] = closed_loop_health(A, B, K0, sample_time)[1]
         for i in np.flatnonzero(assignment == c):
-            rho[c, i], tau[c, i] = closed_loop_health(models_A[i], models_B[i], K0, sample_time)
+            worst = [closed_loop_health(models_A[k], models_B[k], K0, sample_time)
+                     for k in range(i * S, (i + 1) * S)]
+            rho[c, i], tau[c, i] = max(w[0] for w in worst), max(w[1] for w in worst)
     rows, lo, hi = [], [], []
     for axis, bounds in ((0, roll_bounds), (1, pitch_bounds)):
         if bounds is not None:

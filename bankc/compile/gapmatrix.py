@@ -1,8 +1,21 @@
-"""Stage 4: the gap matrix of all M(M-1)/2 pairs of grid models, with ``bankc.gap``.
+"""Stage 4: the gap matrix of the K(K-1)/2 pairs of models, with ``bankc.gap``.
 
-Work is split in fixed blocks of pairs and spread over ``jobs`` processes; every pair
-is computed from the same prepared graph symbols whatever the split, so the matrix
-does not depend on the number of jobs.
+Work is split in fixed blocks of pairs and sent to an executor: ``local`` (processes
+on this machine, the default) or ``dask`` (a ``dask.distributed`` cluster). Every pair
+is computed from the same prepared graph symbols whatever the split or the executor,
+so the matrix does not depend on either.
+
+Pruning (``prune=True``). The nu-gap and the gap metric are metrics, so for any pivot
+model p the triangle inequality bounds every pair from below:
+
+    delta(i, j) >= |delta(p, i) - delta(p, j)|.
+
+The gaps from a few pivots to every model are computed first; a pair whose best lower
+bound reaches the threshold (plus a margin covering the solvers' accuracy) can be
+neither a cover edge nor a nearest representative, so it is skipped and its bound is
+stored. Every method of :mod:`bankc.compile.reduce` reads only the entries below the
+threshold (and compares the others with it), so a pruned build gives the same
+representatives and assignment as the full one.
 """
 
 from __future__ import annotations
@@ -10,34 +23,47 @@ from __future__ import annotations
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
 
 from bankc.compile.linearize import LinearModels
-from bankc.errors import NumericalError
+from bankc.errors import ConfigError, NumericalError
 
-__all__ = ["GapMatrix", "compute_gap_matrix", "Progress"]
+__all__ = ["GapMatrix", "compute_gap_matrix", "Progress", "choose_pivots", "lower_bounds",
+           "EXECUTORS", "PRUNE_MARGIN"]
 
+EXECUTORS = ("local", "dask")
+#: A pair is pruned only when its lower bound reaches threshold + margin; the margin
+#: covers three solver errors (two pivot entries and the entry itself).
+PRUNE_MARGIN = {"nugap": 1e-6, "gap": 3e-3}
 BLOCK = 64  # pairs per task
 
 
 @dataclass(frozen=True)
 class GapMatrix:
-    """Pairwise gaps of the grid models.
+    """Pairwise gaps of the models.
 
     Attributes
     ----------
-    matrix : ndarray, shape (M, M)
-        Symmetric, zero diagonal, entries in [0, 1].
-    peak_frequency : ndarray, shape (M, M)
-        Frequency of the peak in rad/sample (NaN where not defined).
+    matrix : ndarray, shape (K, K)
+        Symmetric, zero diagonal, entries in [0, 1]. Where ``computed`` is False the entry
+        is a lower bound (>= threshold), not the gap.
+    peak_frequency : ndarray, shape (K, K)
+        Frequency of the peak in rad/sample (NaN where not defined or not computed).
     metric : str
         ``"nugap"`` or ``"gap"``.
     solver : str
         ``"sdp"`` or ``"hamiltonian"``.
     seconds : float
         Wall time of the stage.
+    computed : ndarray of bool, shape (K, K)
+        True where the entry was solved; all True without pruning.
+    pivots : ndarray of int, shape (n_pivots,)
+        Models whose gaps to every model gave the pruning bounds (empty without pruning).
+    executor : str
+        ``"local"`` or ``"dask"``.
     """
 
     matrix: np.ndarray
@@ -45,6 +71,22 @@ class GapMatrix:
     metric: str
     solver: str
     seconds: float
+    computed: np.ndarray | None = None
+    pivots: np.ndarray | None = None
+    executor: str = "local"
+
+    @property
+    def pruned(self) -> bool:
+        """Some entries are bounds."""
+        return self.computed is not None and not bool(self.computed.all())
+
+    @property
+    def n_computed(self) -> int:
+        """Pairs solved (i < j)."""
+        K = self.matrix.shape[0]
+        if self.computed is None:
+            return K * (K - 1) // 2
+        return int(np.triu(self.computed, 1).sum())
 
 
 class Progress:
@@ -81,21 +123,19 @@ class Progress:
 
 
 # worker state: set once per process by the initializer
-_SYMBOLS = None
 _SPEC = None
 
 
-def _init_worker(symbols, metric, solver, systems, dt):
-    global _SYMBOLS, _SPEC
-    _SYMBOLS = (symbols, systems, dt)
-    _SPEC = (metric, solver)
+def _init_worker(spec):
+    global _SPEC
+    _SPEC = spec
 
 
-def _pair_values(pairs):
+def _pair_values_with(spec, pairs):
+    """[(i, j, gap, peak frequency)] of a block of pairs; spec = (symbols, systems, dt, metric, solver)."""
     from bankc import gap as gapmod
 
-    symbols, systems, dt = _SYMBOLS
-    metric, solver = _SPEC
+    symbols, systems, dt, metric, solver = spec
     out = []
     for i, j in pairs:
         if metric == "nugap":
@@ -106,6 +146,128 @@ def _pair_values(pairs):
     return out
 
 
+def _pair_values(pairs):
+    return _pair_values_with(_SPEC, pairs)
+
+
+def dask_block(spec, pairs):
+    """One Dask task: the values of a block of pairs (``spec`` is scattered once per worker)."""
+    return _pair_values_with(spec, pairs)
+
+
+@contextmanager
+def _local(spec, jobs: int):
+    """A runner over blocks with processes on this machine (``jobs`` <= 1: this process)."""
+    if jobs <= 1:
+        def run(blocks):
+            for blk in blocks:
+                yield _pair_values_with(spec, blk)
+        yield run
+        return
+    with ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker, initargs=(spec,)) as pool:
+        def run(blocks):
+            if len(blocks) <= 1:
+                for blk in blocks:
+                    yield _pair_values_with(spec, blk)
+                return
+            futures = [pool.submit(_pair_values, blk) for blk in blocks]
+            try:
+                for fut in as_completed(futures):
+                    yield fut.result()
+            finally:
+                for fut in futures:
+                    fut.cancel()
+        yield run
+
+
+@contextmanager
+def _dask(spec, scheduler, retries: int):
+    """A runner over blocks on a dask.distributed cluster.
+
+    ``scheduler``: an address (``tcp://host:8786``), a ``dask.distributed.Client`` or a
+    cluster object (e.g. ``LocalCluster``). The symbols are scattered to every worker
+    once; each block is one task, retried ``retries`` times if it fails (a worker lost,
+    an exception); progress follows the tasks as the scheduler reports them done.
+    """
+    try:
+        from dask.distributed import Client
+        from dask.distributed import as_completed as dask_completed
+    except ImportError:
+        raise ConfigError("executor", 'the dask executor needs dask.distributed: pip install "bankc[dask]"') from None
+    own = not isinstance(scheduler, Client)
+    if own and scheduler is None:
+        raise ConfigError("scheduler", "the dask executor needs a scheduler address (--scheduler tcp://host:8786)")
+    try:
+        client = Client(scheduler) if own else scheduler
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ConfigError("scheduler", f"cannot connect to the Dask scheduler {scheduler!r}: {exc}") from None
+    try:
+        spec_f = client.scatter(spec, broadcast=True, hash=False)
+
+        def run(blocks):
+            futures = [client.submit(dask_block, spec_f, blk, pure=False, retries=retries) for blk in blocks]
+            try:
+                for fut in dask_completed(futures):
+                    yield fut.result()
+            finally:
+                client.cancel(futures)
+        yield run
+    finally:
+        if own:
+            client.close()
+
+
+def choose_pivots(coords: np.ndarray, n: int) -> np.ndarray:
+    """Farthest-point sampling of ``n`` pivots, deterministic.
+
+    Parameters
+    ----------
+    coords : ndarray, shape (K, d)
+        Coordinates of the models (e.g. roll, pitch in rad).
+    n : int
+
+    Returns
+    -------
+    ndarray of int, shape (min(n, K),), ascending
+        Starts at the model nearest the centroid, then each time the model farthest from
+        the pivots so far (ties: lowest index).
+    """
+    X = np.asarray(coords, dtype=float)
+    K = X.shape[0]
+    n = max(1, min(int(n), K))
+    first = int(np.argmin(((X - X.mean(axis=0)) ** 2).sum(axis=1)))
+    chosen = [first]
+    dist = ((X - X[first]) ** 2).sum(axis=1)
+    while len(chosen) < n:
+        k = int(np.argmax(dist))
+        if dist[k] <= 0.0:
+            break
+        chosen.append(k)
+        dist = np.minimum(dist, ((X - X[k]) ** 2).sum(axis=1))
+    return np.array(sorted(chosen), dtype=np.int64)
+
+
+def lower_bounds(pivot_rows: np.ndarray, chunk: int = 64) -> np.ndarray:
+    """Triangle-inequality lower bounds max_p |d(p, i) - d(p, j)| of every pair.
+
+    Parameters
+    ----------
+    pivot_rows : ndarray, shape (n_pivots, K)
+        Gaps from each pivot to every model.
+
+    Returns
+    -------
+    ndarray, shape (K, K)
+        Symmetric, zero diagonal.
+    """
+    P = np.asarray(pivot_rows, dtype=float)
+    K = P.shape[1]
+    LB = np.empty((K, K))
+    for a in range(0, K, chunk):
+        LB[a:a + chunk] = np.abs(P[:, a:a + chunk, None] - P[:, None, :]).max(axis=0)
+    return LB
+
+
 def compute_gap_matrix(
     models: LinearModels,
     *,
@@ -113,20 +275,40 @@ def compute_gap_matrix(
     solver: str = "sdp",
     jobs: int = 1,
     progress: bool = True,
+    executor: str = "local",
+    scheduler=None,
+    retries: int = 2,
+    prune: bool = False,
+    threshold: float | None = None,
+    pivots: int = 0,
+    coords: np.ndarray | None = None,
 ) -> GapMatrix:
-    """Gap of every pair of grid models.
+    """Gap of every pair of models (or of every pair pruning cannot rule out).
 
     Parameters
     ----------
     models : LinearModels
-        M discrete models, C = I, D = 0.
+        K discrete models, C = I, D = 0.
     metric : {"nugap", "gap"}
     solver : {"sdp", "hamiltonian"}
         nu-gap solver (the gap metric always uses its SDP).
     jobs : int
-        Worker processes (1 = in this process).
+        Worker processes of the local executor (1 = in this process).
     progress : bool
         Print a progress line on stderr.
+    executor : {"local", "dask"}
+    scheduler : str, dask Client or cluster, optional
+        The Dask scheduler (``executor="dask"`` only).
+    retries : int
+        Times a failed Dask task is resubmitted.
+    prune : bool
+        Skip pairs whose triangle-inequality bound reaches ``threshold`` + PRUNE_MARGIN.
+    threshold : float
+        delta_th (needed with ``prune``).
+    pivots : int
+        Pivot count for pruning (0: ceil(sqrt(K))).
+    coords : ndarray, shape (K, d), optional
+        Model coordinates for the pivot choice (default: the operating points).
 
     Returns
     -------
@@ -136,45 +318,66 @@ def compute_gap_matrix(
     ------
     NumericalError
         A pair failed to solve (the message names the pair).
+    ConfigError
+        Unknown executor, or no reachable Dask scheduler.
     """
     from bankc import gap as gapmod
 
+    if executor not in EXECUTORS:
+        raise ConfigError("executor", f"must be one of {list(EXECUTORS)}, got {executor!r}")
+    if prune and threshold is None:
+        raise ValueError("prune=True needs the threshold")
     t0 = time.perf_counter()
-    M = len(models)
+    K = len(models)
     ts = models.sample_time
-    systems = [(models.A[j], models.B[j], models.C, models.D) for j in range(M)]
-    symbols = [gapmod.prepare(s, dt=ts) for s in systems] if metric == "nugap" else [None] * M
-    pairs = [(i, j) for i in range(M) for j in range(i + 1, M)]
-    blocks = [pairs[k : k + BLOCK] for k in range(0, len(pairs), BLOCK)]
-    mat = np.zeros((M, M))
-    peak = np.full((M, M), np.nan)
-    bar = Progress(len(pairs), f"{metric} pairs ({solver})", enabled=progress)
+    systems = [(models.A[j], models.B[j], models.C, models.D) for j in range(K)]
+    symbols = [gapmod.prepare(s, dt=ts) for s in systems] if metric == "nugap" else [None] * K
+    spec = (symbols, systems, ts, metric, solver)
+    mat = np.zeros((K, K))
+    peak = np.full((K, K), np.nan)
+    computed = np.zeros((K, K), dtype=bool)
+    np.fill_diagonal(computed, True)
 
-    def _store(rows):
-        for i, j, v, w in rows:
-            mat[i, j] = mat[j, i] = v
-            peak[i, j] = peak[j, i] = w
-        bar.update(len(rows))
+    def blocks_of(pairs):
+        return [pairs[k:k + BLOCK] for k in range(0, len(pairs), BLOCK)]
 
+    def solve(run, pairs, label):
+        bar = Progress(len(pairs), label, enabled=progress)
+        for rows in run(blocks_of(pairs)):
+            for i, j, v, w in rows:
+                mat[i, j] = mat[j, i] = v
+                peak[i, j] = peak[j, i] = w
+                computed[i, j] = computed[j, i] = True
+            bar.update(len(rows))
+
+    runner = _local(spec, jobs) if executor == "local" else _dask(spec, scheduler, retries)
+    piv = np.empty(0, dtype=np.int64)
+    label = f"{metric} pairs ({solver})"
     try:
-        if jobs <= 1 or len(blocks) <= 1:
-            _init_worker(symbols, metric, solver, systems, ts)
-            for blk in blocks:
-                _store(_pair_values(blk))
-        else:
-            with ProcessPoolExecutor(
-                max_workers=jobs,
-                initializer=_init_worker,
-                initargs=(symbols, metric, solver, systems, ts),
-            ) as pool:
-                futures = [pool.submit(_pair_values, blk) for blk in blocks]
-                for fut in as_completed(futures):
-                    _store(fut.result())
-    except NumericalError:
+        with runner as run:
+            if not prune:
+                solve(run, [(i, j) for i in range(K) for j in range(i + 1, K)], label)
+            else:
+                n_piv = pivots if pivots > 0 else int(np.ceil(np.sqrt(K)))
+                X = models.operating_points if coords is None else coords
+                piv = choose_pivots(X, n_piv)
+                is_piv = np.zeros(K, dtype=bool)
+                is_piv[piv] = True
+                first = [(i, j) for i in range(K) for j in range(i + 1, K) if is_piv[i] or is_piv[j]]
+                solve(run, first, f"{label}, {piv.size} pivots")
+                LB = lower_bounds(mat[piv])
+                need = np.triu(LB < threshold + PRUNE_MARGIN[metric], 1) & ~computed
+                ii, jj = np.nonzero(need)
+                solve(run, list(zip(ii.tolist(), jj.tolist())), f"{label}, unpruned")
+                skip = ~computed
+                mat[skip] = LB[skip]
+    except (NumericalError, ConfigError):
         raise
-    except Exception as exc:  # a solver failure inside bankc.gap
+    except Exception as exc:  # a solver failure inside bankc.gap, or a failed task
         raise NumericalError(f"gap matrix: a pair failed to solve ({type(exc).__name__}: {exc})") from exc
     if not np.all(np.isfinite(mat)):
         bad = np.argwhere(~np.isfinite(mat))[0]
         raise NumericalError(f"gap matrix: pair {tuple(int(b) for b in bad)} is not finite")
-    return GapMatrix(mat, peak, metric, solver, time.perf_counter() - t0)
+    return GapMatrix(mat, peak, metric, solver, time.perf_counter() - t0,
+                     computed=computed if prune else None, pivots=piv if prune else None,
+                     executor=executor)

@@ -31,6 +31,7 @@ __all__ = [
     "zoh",
     "LinearModels",
     "linearize",
+    "linearize_scenarios",
 ]
 
 
@@ -120,18 +121,22 @@ def zoh(A_c: np.ndarray, B_c: np.ndarray, Ts: float) -> tuple[np.ndarray, np.nda
 
 @dataclass(frozen=True)
 class LinearModels:
-    """The linear models of every grid point.
+    """The linear models of every grid point (and uncertainty scenario).
+
+    K = M * S models, model k = point * S + scenario (S = 1 without uncertainty axes).
 
     Attributes
     ----------
-    operating_points : ndarray, shape (M, 2)
-        [roll0, pitch0] in rad.
-    A, B : ndarray, shapes (M, 6, 6), (M, 6, 3)
+    operating_points : ndarray, shape (K, 2)
+        [roll0, pitch0] in rad of each model.
+    A, B : ndarray, shapes (K, 6, 6), (K, 6, 3)
         Discrete (ZOH) models, eq. 7.
-    A_continuous, B_continuous : ndarray, shapes (M, 6, 6), (M, 6, 3)
+    A_continuous, B_continuous : ndarray, shapes (K, 6, 6), (K, 6, 3)
         Continuous Jacobians.
     sample_time : float
         Ts in s.
+    n_scenarios : int
+        S.
     """
 
     operating_points: np.ndarray
@@ -140,6 +145,7 @@ class LinearModels:
     A_continuous: np.ndarray
     B_continuous: np.ndarray
     sample_time: float
+    n_scenarios: int = 1
 
     def __len__(self) -> int:
         return self.A.shape[0]
@@ -177,13 +183,35 @@ def linearize(operating_points: np.ndarray, inertia: np.ndarray, sample_time: fl
     -------
     LinearModels
     """
-    ops = np.asarray(operating_points, dtype=float).reshape(-1, 2)
+    return linearize_scenarios(operating_points, np.asarray(inertia, dtype=float)[None], sample_time)
+
+
+def linearize_scenarios(operating_points: np.ndarray, inertias: np.ndarray, sample_time: float) -> LinearModels:
+    """Linearize eq. 5 at every operating point for every inertia scenario, then ZOH.
+
+    Parameters
+    ----------
+    operating_points : ndarray, shape (M, 2)
+        [roll0, pitch0] in rad, |pitch0| < pi/2.
+    inertias : ndarray, shape (S, 3, 3)
+        J of each scenario in kg*m^2.
+    sample_time : float
+        Ts in s.
+
+    Returns
+    -------
+    LinearModels
+        K = M * S models, point-major (model k = point * S + scenario).
+    """
+    inertias = np.asarray(inertias, dtype=float).reshape(-1, 3, 3)
+    S = inertias.shape[0]
+    ops = np.repeat(np.asarray(operating_points, dtype=float).reshape(-1, 2), S, axis=0)
     M = ops.shape[0]
     Ac = np.empty((M, NX, NX))
     Bc = np.empty((M, NX, NU))
     Ad = np.empty((M, NX, NX))
     Bd = np.empty((M, NX, NU))
     for j, (roll0, pitch0) in enumerate(ops):
-        Ac[j], Bc[j] = jacobians(roll0, pitch0, inertia)
+        Ac[j], Bc[j] = jacobians(roll0, pitch0, inertias[j % S])
         Ad[j], Bd[j] = zoh(Ac[j], Bc[j], sample_time)
-    return LinearModels(ops, Ad, Bd, Ac, Bc, float(sample_time))
+    return LinearModels(ops, Ad, Bd, Ac, Bc, float(sample_time), S)

@@ -13,7 +13,7 @@ from bankc.compile.condense import Controllers, condense
 from bankc.compile.config import BuildConfig, load_config, parse_config
 from bankc.compile.envelope import Envelope, make_envelope
 from bankc.compile.gapmatrix import GapMatrix, compute_gap_matrix
-from bankc.compile.linearize import LinearModels, linearize
+from bankc.compile.linearize import LinearModels, linearize_scenarios
 from bankc.compile.reduce import METHODS, Reduction, reduce_bank
 from bankc.compile.write import bank_values, write_bank
 
@@ -59,7 +59,7 @@ class BuildResult:
         for k in range(len(c)):
             rho = np.nanmax(c.health_spectral_radius[k])
             tau = np.nanmax(c.health_time_constant[k])
-            r, p = ops[self.reduction.representatives[k]]
+            r, p = ops[self.reduction.representative_points[k]]
             if rho >= 1.0:
                 out.append(f"controller {k} (roll {r:.0f}, pitch {p:.0f} deg): unstable closed loop "
                            f"on a model it serves (spectral radius {rho:.6f})")
@@ -74,15 +74,24 @@ class BuildResult:
     def summary(self) -> dict:
         """Figures for the CLI table and ``--json``."""
         c = self.controllers
+        g = self.gaps
+        K = len(self.models)
         return {
             "path": str(self.path) if self.path else None,
-            "M": len(self.models),
+            "M": len(self.envelope),
+            "scenarios": int(self.models.n_scenarios),
+            "models": K,
+            "pairs_total": K * (K - 1) // 2,
+            "pairs_computed": g.n_computed,
+            "pivots": 0 if g.pivots is None else int(g.pivots.size),
+            "executor": g.executor,
             "M_reduced": int(self.reduction.representatives.size),
             "metric": self.gaps.metric,
             "solver": self.gaps.solver,
             "threshold": self.reduction.threshold,
             "method": self.reduction.method,
             "coverage_radius": float(self.reduction.coverage_radius.max()),
+            "worst_case_gap": float(self.reduction.worst_case_gap.max()),
             "reduction_alternatives": self.alternatives,
             "torque_bounds_Nm": [float(x) for x in c.u_max],
             "torque_limits": self.config.vehicle.torque_limits_kind,
@@ -123,18 +132,51 @@ def resolve_config(config) -> BuildConfig:
     return parse_config(config, source="<string>")
 
 
-def compile_bank(cfg: BuildConfig, *, jobs: int = 1, progress: bool = True, log=None) -> BuildResult:
+def torque_limits(cfg: BuildConfig):
+    """Torque box and rotor rows holding in every mass scenario (the tightest of each).
+
+    Returns
+    -------
+    u_max : ndarray, shape (3,)
+    rows : ndarray, shape (ni, 3)
+    rows_min, rows_max : ndarray, shape (ni,)
+    """
+    vehicles = cfg.vehicle_scenarios()
+    u_max = np.min([v.torque_limits() for v in vehicles], axis=0)
+    polys = [v.torque_polytope() for v in vehicles]
+    rows = polys[0][0]
+    if any(p[0].shape != rows.shape or not np.allclose(p[0], rows, rtol=0, atol=1e-12) for p in polys):
+        raise RuntimeError("the rotor rows depend on the mass scenario")  # they do not: eq. 3
+    lo = np.max([p[1] for p in polys], axis=0) if rows.size else polys[0][1]
+    hi = np.min([p[2] for p in polys], axis=0) if rows.size else polys[0][2]
+    return u_max, rows, lo, hi
+
+
+def _pivot_coords(models: LinearModels, cfg: BuildConfig) -> np.ndarray:
+    """Model coordinates for the pivot choice: roll, pitch (rad) and log inertia scale."""
+    S = models.n_scenarios
+    if S == 1:
+        return models.operating_points
+    scales = np.log(cfg.uncertainty.scenarios()[:, 0])
+    return np.column_stack([models.operating_points, np.tile(scales, len(models) // S)])
+
+
+def compile_bank(cfg: BuildConfig, *, jobs: int = 1, progress: bool = True, log=None,
+                 executor: str = "local", scheduler=None) -> BuildResult:
     """Run every stage but the write.
 
     Parameters
     ----------
     cfg : BuildConfig
     jobs : int
-        Processes for the gap matrix.
+        Processes for the gap matrix (local executor).
     progress : bool
         Progress line on stderr for the gap matrix.
     log : callable, optional
         Called with one line per finished stage.
+    executor : {"local", "dask"}
+    scheduler : str, dask Client or cluster, optional
+        The Dask scheduler (executor "dask").
     """
     say = log or (lambda msg: None)
     sec = {}
@@ -145,30 +187,39 @@ def compile_bank(cfg: BuildConfig, *, jobs: int = 1, progress: bool = True, log=
     say(f"envelope: {len(env)} operating points ({env.kind})")
 
     t = time.perf_counter()
-    models = linearize(env.operating_points, cfg.vehicle.inertia, cfg.sample_time)
+    vehicles = cfg.vehicle_scenarios()
+    S = len(vehicles)
+    models = linearize_scenarios(env.operating_points, np.array([v.inertia for v in vehicles]),
+                                 cfg.sample_time)
     sec["linearize"] = time.perf_counter() - t
-    say(f"linearize: {len(models)} models, Ts = {cfg.sample_time} s")
+    say(f"linearize: {len(models)} models ({len(env)} points x {S} scenarios), Ts = {cfg.sample_time} s")
 
-    gaps = compute_gap_matrix(models, metric=cfg.gap.metric, solver=cfg.gap.solver, jobs=jobs,
-                              progress=progress)
+    g = cfg.gap
+    gaps = compute_gap_matrix(models, metric=g.metric, solver=g.solver, jobs=jobs, progress=progress,
+                              executor=executor, scheduler=scheduler, prune=g.prune,
+                              threshold=g.threshold, pivots=g.pivots, coords=_pivot_coords(models, cfg))
     sec["gap_matrix"] = gaps.seconds
-    say(f"gap matrix: {len(models) * (len(models) - 1) // 2} pairs in {gaps.seconds:.2f} s")
+    K = len(models)
+    pruned = f" ({gaps.n_computed} solved, the rest bounded by {gaps.pivots.size} pivots)" if g.prune else ""
+    say(f"gap matrix: {K * (K - 1) // 2} pairs{pruned} in {gaps.seconds:.2f} s")
 
     t = time.perf_counter()
-    red = reduce_bank(gaps.matrix, cfg.gap.threshold, cfg.reduction_method)
+    ops_deg = np.rad2deg(env.operating_points)
+    red = reduce_bank(gaps.matrix, g.threshold, cfg.reduction_method, n_scenarios=S, points_deg=ops_deg)
     alternatives = {m: (red.representatives.size if m == red.method else
-                        reduce_bank(gaps.matrix, cfg.gap.threshold, m).representatives.size)
+                        reduce_bank(gaps.matrix, g.threshold, m, n_scenarios=S).representatives.size)
                     for m in METHODS}
     sec["reduce"] = time.perf_counter() - t
-    say(f"reduce ({red.method}): {len(models)} -> {red.representatives.size} models")
+    say(f"reduce ({red.method}): {len(env)} grid points -> {red.representatives.size} controllers"
+        + (f" (worst-case gap over {S} scenarios <= {red.worst_case_gap.max():.4f})" if S > 1 else ""))
 
     t = time.perf_counter()
     mpc = cfg.mpc
-    rows, rows_min, rows_max = cfg.vehicle.torque_polytope()
+    u_max, rows, rows_min, rows_max = torque_limits(cfg)
     ctrl = condense(
         models.A, models.B, red.representatives, red.assignment,
         horizon=mpc.horizon, Q=mpc.Q, R=mpc.R, P=mpc.P,
-        u_max=cfg.vehicle.torque_limits(), sample_time=cfg.sample_time,
+        u_max=u_max, sample_time=cfg.sample_time, n_scenarios=S,
         roll_bounds=None if mpc.roll_bounds_deg is None else tuple(np.deg2rad(mpc.roll_bounds_deg)),
         pitch_bounds=None if mpc.pitch_bounds_deg is None else tuple(np.deg2rad(mpc.pitch_bounds_deg)),
         input_rows=rows, input_min=rows_min, input_max=rows_max,
@@ -185,7 +236,8 @@ def build(config=None, output=None, **kwargs) -> Path:
 
 
 def build_bank(config=None, output=None, *, jobs: int = 1, solver=None, threshold=None, metric=None,
-               method=None, progress: bool = True, log=None) -> BuildResult:
+               method=None, prune=None, executor: str = "local", scheduler=None, progress: bool = True,
+               log=None) -> BuildResult:
     """Build a bank from a config and write it; returns every stage's result.
 
     Parameters
@@ -196,8 +248,13 @@ def build_bank(config=None, output=None, *, jobs: int = 1, solver=None, threshol
         Bank file to write (default ``bank.h5``); its folder must exist.
     jobs : int
         Processes for the gap matrix.
-    solver, threshold, metric, method : optional
-        Override the config's ``gap.solver``, ``gap.threshold``, ``gap.metric``, ``reduction.method``.
+    solver, threshold, metric, method, prune : optional
+        Override the config's ``gap.solver``, ``gap.threshold``, ``gap.metric``,
+        ``reduction.method``, ``gap.prune``.
+    executor : {"local", "dask"}
+        Where the gap pairs are solved.
+    scheduler : str, dask Client or cluster, optional
+        The Dask scheduler (executor "dask").
 
     Returns
     -------
@@ -206,16 +263,18 @@ def build_bank(config=None, output=None, *, jobs: int = 1, solver=None, threshol
     from bankc import format as fmt
 
     cfg = resolve_config(config).with_overrides(solver=solver, threshold=threshold, metric=metric,
-                                                method=method)
+                                                method=method, prune=prune)
     out = Path(output if output is not None else "bank.h5")
     if not (out.parent if str(out.parent) else Path(".")).is_dir():
         from bankc.errors import ConfigError
 
         raise ConfigError("output", f"the output folder does not exist: {out.parent}")
-    res = compile_bank(cfg, jobs=jobs, progress=progress, log=log)
+    res = compile_bank(cfg, jobs=jobs, progress=progress, log=log, executor=executor, scheduler=scheduler)
     t = time.perf_counter()
+    scen = cfg.uncertainty.scenarios() if cfg.uncertainty is not None else None
     vals = bank_values(config=cfg, envelope=res.envelope, models=res.models, gaps=res.gaps,
-                       reduction=res.reduction, controllers=res.controllers, provenance=provenance())
+                       reduction=res.reduction, controllers=res.controllers, provenance=provenance(),
+                       envelope_scenarios=scen)
     res.content_digest = fmt.canonical_digest(vals)
     res.path = write_bank(out, vals)
     res.seconds["write"] = time.perf_counter() - t

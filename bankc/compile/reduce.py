@@ -12,6 +12,16 @@ assign every grid point to its nearest representative by gap.
   (ties: smaller total gap to them, then lower index).
 * ``sequential``: the paper's rule read literally in grid order: keep a model if its
   gap to every model kept so far is at least the threshold.
+
+Uncertainty scenarios (S > 1 models per grid point, model k = point * S + scenario).
+The runtime selects by roll/pitch only, so a grid point is served by one controller
+whose model must lie below the threshold from *every* scenario model of that point:
+the cover works on the worst-case gap W[i, j] = max_s gap(model (i, s), model j), an
+M x K matrix (rows: grid points, columns: candidate models, all K of them). With S = 1,
+W is the gap matrix and everything reduces to the case above.
+
+Entries >= threshold are only compared with it, never used as values, so a gap matrix
+whose pruned entries are lower bounds >= threshold gives the same result.
 """
 
 from __future__ import annotations
@@ -20,9 +30,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bankc.errors import NumericalError
+from bankc.errors import ConfigError, NumericalError
 
-__all__ = ["Reduction", "reduce_bank", "assign_nearest", "METHODS"]
+__all__ = ["Reduction", "reduce_bank", "assign_nearest", "worst_case", "METHODS"]
 
 METHODS = ("exact", "greedy", "sequential")
 
@@ -34,13 +44,17 @@ class Reduction:
     Attributes
     ----------
     representatives : ndarray of int, shape (Mr,)
-        Grid indices of the kept models, ascending.
+        Model indices (0..K-1) of the kept models, ascending; grid indices when S = 1.
     assignment : ndarray of int, shape (M,)
         Controller index (into ``representatives``) serving each grid point.
     coverage_radius : ndarray, shape (Mr,)
-        Largest gap from each representative to the points it serves.
+        Largest (worst-case) gap from each representative to the points it serves.
     method : str
     threshold : float
+    worst_case_gap : ndarray, shape (M,)
+        Gap from each point's controller model to the farthest scenario of the point.
+    n_scenarios : int
+        S.
     """
 
     representatives: np.ndarray
@@ -48,6 +62,13 @@ class Reduction:
     coverage_radius: np.ndarray
     method: str
     threshold: float
+    worst_case_gap: np.ndarray | None = None
+    n_scenarios: int = 1
+
+    @property
+    def representative_points(self) -> np.ndarray:
+        """Grid point of each representative's model, shape (Mr,)."""
+        return self.representatives // self.n_scenarios
 
     @property
     def covered(self) -> bool:
@@ -55,50 +76,89 @@ class Reduction:
         return bool(np.all(self.coverage_radius < self.threshold))
 
 
-def assign_nearest(gap_matrix: np.ndarray, representatives: np.ndarray):
-    """Assign each grid point to its nearest representative (ties: lower controller index).
+def worst_case(gap_matrix: np.ndarray, n_scenarios: int = 1) -> np.ndarray:
+    """W[i, j] = max over the scenarios s of point i of gap(model i*S + s, model j).
+
+    Parameters
+    ----------
+    gap_matrix : ndarray, shape (K, K), K = M * S
+    n_scenarios : int
+        S.
+
+    Returns
+    -------
+    ndarray, shape (M, K)
+    """
+    D = np.asarray(gap_matrix, dtype=float)
+    S = int(n_scenarios)
+    if S == 1:
+        return D
+    K = D.shape[0]
+    return D.reshape(K // S, S, K).max(axis=1)
+
+
+def assign_nearest(gap_matrix: np.ndarray, representatives: np.ndarray, n_scenarios: int = 1):
+    """Assign each grid point to its nearest representative by worst-case gap.
+
+    Ties go to the lower controller index; a representative serves its own grid point
+    when it covers it.
+
+    Parameters
+    ----------
+    gap_matrix : ndarray, shape (K, K)
+    representatives : ndarray of int, shape (Mr,)
+        Model indices.
+    n_scenarios : int
+        S (K = M * S).
 
     Returns
     -------
     assignment : ndarray of int, shape (M,)
     coverage_radius : ndarray, shape (Mr,)
+    worst_case_gap : ndarray, shape (M,)
     """
+    W = worst_case(gap_matrix, n_scenarios)
     reps = np.asarray(representatives, dtype=np.int64)
-    d = gap_matrix[:, reps]  # (M, Mr)
+    d = W[:, reps]  # (M, Mr)
     assignment = np.argmin(d, axis=1).astype(np.int64)
-    assignment[reps] = np.arange(reps.size)  # a representative serves itself
+    own = reps // n_scenarios
+    for c, i in enumerate(own):
+        if d[i, c] <= d[i, assignment[i]]:
+            assignment[i] = c
+    worst = d[np.arange(W.shape[0]), assignment]
     radius = np.zeros(reps.size)
     for c in range(reps.size):
         members = assignment == c
-        radius[c] = float(gap_matrix[reps[c], members].max())
-    return assignment, radius
+        radius[c] = float(worst[members].max()) if members.any() else 0.0
+    return assignment, radius, worst
 
 
-def _exact(D: np.ndarray, th: float) -> np.ndarray:
+def _exact(W: np.ndarray, th: float) -> np.ndarray:
     """One MILP, lexicographic by weight: BIG * (number of representatives) + total gap.
 
-    Every assigned gap is below th, so the total gap of any assignment is below M * th
-    < BIG: no saving in total gap can pay for one more representative. Given integral
-    y the assignment polytope is integral, so x stays continuous.
+    Rows i are grid points, columns j candidate models (W is M x K). Every assigned gap
+    is below th, so the total gap of any assignment is below M * th < BIG: no saving in
+    total gap can pay for one more representative. Given integral y the assignment
+    polytope is integral, so x stays continuous.
     """
     from scipy.optimize import Bounds, LinearConstraint, milp
     from scipy.sparse import coo_matrix, csr_matrix, hstack
 
-    M = D.shape[0]
-    cover = D < th  # cover[i, j]: j may represent i
+    M, K = W.shape
+    cover = W < th  # cover[i, j]: j may represent i
     ii, jj = np.nonzero(cover)  # allowed assignments x_ij
     E = ii.size
     big = M * th + 1.0
-    c = np.concatenate([np.full(M, big), D[ii, jj] + 1e-9 * jj])  # tiny index tie-break
+    c = np.concatenate([np.full(K, big), W[ii, jj] + 1e-9 * jj])  # tiny index tie-break
     # each i assigned exactly once: sum_j x_ij = 1
-    A_assign = hstack([csr_matrix((M, M)), coo_matrix((np.ones(E), (ii, np.arange(E))), shape=(M, E))])
+    A_assign = hstack([csr_matrix((M, K)), coo_matrix((np.ones(E), (ii, np.arange(E))), shape=(M, E))])
     # x_ij <= y_j
-    A_link = hstack([coo_matrix((-np.ones(E), (np.arange(E), jj)), shape=(E, M)),
+    A_link = hstack([coo_matrix((-np.ones(E), (np.arange(E), jj)), shape=(E, K)),
                      coo_matrix((np.ones(E), (np.arange(E), np.arange(E))), shape=(E, E))])
     res = milp(
         c=c,
         constraints=[LinearConstraint(A_assign, lb=1.0, ub=1.0), LinearConstraint(A_link, lb=-np.inf, ub=0.0)],
-        integrality=np.concatenate([np.ones(M), np.zeros(E)]),
+        integrality=np.concatenate([np.ones(K), np.zeros(E)]),
         bounds=Bounds(0, 1),
         # the objective is ~BIG * k: the default relative gap (1e-4) could stop short of the
         # total-gap tie-break, so close the gap to well below one tie-break unit
@@ -106,60 +166,88 @@ def _exact(D: np.ndarray, th: float) -> np.ndarray:
     )
     if res.status != 0:
         raise NumericalError(f"reduction: minimum-cover MILP failed: {res.message}")
-    y = np.round(res.x[:M]).astype(bool)
+    y = np.round(res.x[:K]).astype(bool)
     if not cover[:, y].any(axis=1).all():
         raise NumericalError("reduction: the minimum-cover MILP returned a non-cover")
     return np.flatnonzero(y)
 
 
-def _greedy(D: np.ndarray, th: float) -> np.ndarray:
-    M = D.shape[0]
-    cover = D < th
+def _greedy(W: np.ndarray, th: float) -> np.ndarray:
+    M = W.shape[0]
+    cover = W < th
     uncovered = np.ones(M, dtype=bool)
     reps = []
     while uncovered.any():
         counts = (cover & uncovered[:, None]).sum(axis=0)
         best = counts.max()
         cand = np.flatnonzero(counts == best)
-        cost = [(D[uncovered & cover[:, j], j].sum(), j) for j in cand]
+        cost = [(W[uncovered & cover[:, j], j].sum(), j) for j in cand]
         j = min(cost)[1]
         reps.append(j)
         uncovered &= ~cover[:, j]
     return np.array(sorted(reps), dtype=np.int64)
 
 
-def _sequential(D: np.ndarray, th: float) -> np.ndarray:
+def _sequential(W: np.ndarray, th: float, S: int) -> np.ndarray:
+    """Grid order: a point no kept model covers keeps its own model of least worst-case gap."""
     kept: list[int] = []
-    for i in range(D.shape[0]):
-        if all(D[i, j] >= th for j in kept):
-            kept.append(i)
+    for i in range(W.shape[0]):
+        if all(W[i, j] >= th for j in kept):
+            own = np.arange(i * S, (i + 1) * S)
+            kept.append(int(own[np.argmin(W[i, own])]))
     return np.array(kept, dtype=np.int64)
 
 
-def reduce_bank(gap_matrix: np.ndarray, threshold: float, method: str = "exact") -> Reduction:
-    """Reduce M grid models to M' representatives.
+def reduce_bank(gap_matrix: np.ndarray, threshold: float, method: str = "exact", *,
+                n_scenarios: int = 1, points_deg: np.ndarray | None = None) -> Reduction:
+    """Reduce the models of M grid points to M' representatives.
 
     Parameters
     ----------
-    gap_matrix : ndarray, shape (M, M)
-        Symmetric pairwise gaps, zero diagonal.
+    gap_matrix : ndarray, shape (K, K), K = M * S
+        Symmetric pairwise gaps, zero diagonal (entries >= threshold may be lower bounds).
     threshold : float
         delta_th in (0, 1).
     method : {"exact", "greedy", "sequential"}
+    n_scenarios : int
+        S, uncertainty scenarios per grid point (model k = point * S + scenario).
+    points_deg : ndarray, shape (M, 2), optional
+        Operating points in degrees, for error messages.
 
     Returns
     -------
     Reduction
+
+    Raises
+    ------
+    ConfigError
+        (field ``gap.threshold``) With S > 1: a grid point no model covers in every scenario.
     """
     D = np.asarray(gap_matrix, dtype=float)
+    S = int(n_scenarios)
+    if D.ndim != 2 or D.shape[0] != D.shape[1] or D.shape[0] % S:
+        raise ValueError(f"gap matrix of shape {D.shape} does not hold {S} scenarios per point")
+    W = worst_case(D, S)
+    best = W.min(axis=1)
+    if np.any(best >= threshold):
+        i = int(np.argmax(best >= threshold))
+        where = f"grid point {i}" if points_deg is None else \
+            f"grid point {i} (roll {points_deg[i][0]:g}, pitch {points_deg[i][1]:g} deg)"
+        raise ConfigError("gap.threshold",
+            f"{where}: no model lies below the gap threshold {threshold:g} from all {S} uncertainty "
+            f"scenarios (best worst-case gap {best[i]:.4f}); raise gap.threshold or narrow [uncertainty]")
     if method == "exact":
-        reps = _exact(D, threshold)
+        reps = _exact(W, threshold)
     elif method == "greedy":
-        reps = _greedy(D, threshold)
+        reps = _greedy(W, threshold)
     elif method == "sequential":
-        reps = _sequential(D, threshold)
+        reps = _sequential(W, threshold, S)
     else:
         raise ValueError(f"reduction method must be one of {METHODS}, got {method!r}")
     reps = np.sort(reps).astype(np.int64)
-    assignment, radius = assign_nearest(D, reps)
-    return Reduction(reps, assignment, radius, method, float(threshold))
+    assignment, radius, worst = assign_nearest(D, reps, S)
+    used = np.isin(np.arange(reps.size), assignment)
+    if not used.all():  # greedy / sequential can keep a model every point finds a nearer one than
+        reps = reps[used]
+        assignment, radius, worst = assign_nearest(D, reps, S)
+    return Reduction(reps, assignment, radius, method, float(threshold), worst, S)

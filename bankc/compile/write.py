@@ -20,7 +20,8 @@ from bankc.errors import BankcValueError
 __all__ = ["write_bank", "bank_values"]
 
 
-def bank_values(*, config, envelope, models, gaps, reduction, controllers, provenance) -> dict:
+def bank_values(*, config, envelope, models, gaps, reduction, controllers, provenance,
+                envelope_scenarios=None) -> dict:
     """Map every layout path to its value (the writer's side of the contract).
 
     Parameters
@@ -31,6 +32,8 @@ def bank_values(*, config, envelope, models, gaps, reduction, controllers, prove
     gaps : GapMatrix
     reduction : Reduction
     controllers : Controllers
+    envelope_scenarios : ndarray, shape (S, 2), optional
+        [inertia scale, mass scale] of each scenario (written when S > 1).
     provenance : dict
         ``bankc_version``, ``numpy_version``, ``h5py_version``, ``hdf5_version``, ``created_utc``.
     """
@@ -64,7 +67,7 @@ def bank_values(*, config, envelope, models, gaps, reduction, controllers, prove
         "/gap@metric": gaps.metric,
         "/gap@solver": gaps.solver,
         "/gap@threshold": reduction.threshold,
-        "/reduction/representatives": reduction.representatives,
+        "/reduction/representatives": reduction.representative_points,
         "/reduction/assignment": reduction.assignment,
         "/reduction/coverage_radius": reduction.coverage_radius,
         "/reduction@method": reduction.method,
@@ -73,6 +76,13 @@ def bank_values(*, config, envelope, models, gaps, reduction, controllers, prove
         "/switching@mode": config.switching.mode,
         "/switching/hysteresis": float(np.deg2rad(config.switching.hysteresis_deg)),
     }
+    if reduction.n_scenarios > 1:
+        vals["/envelope/scenarios"] = envelope_scenarios
+        vals["/reduction/representative_models"] = reduction.representatives
+        vals["/reduction/worst_case_gap"] = reduction.worst_case_gap
+    if gaps.computed is not None:
+        vals["/gap/computed"] = gaps.computed
+        vals["/gap/pivots"] = gaps.pivots
     for name in ("A", "B", "Q", "R", "P", "Phi", "Gamma", "H", "F", "K0", "u_min", "u_max",
                  "input_rows", "input_min", "input_max", "state_rows", "state_min", "state_max",
                  "health_spectral_radius", "health_time_constant", "health_own_time_constant"):
@@ -89,7 +99,7 @@ def _coerce(item: fmt.Item, value):
     if item.kind == "str":
         return str(value)
     if item.kind == "bool":
-        return np.bool_(value)
+        return np.asarray(value, dtype=bool)
     dtype = {"f8": "<f8", "i8": "<i8"}[item.kind]
     return np.asarray(value, dtype=dtype)
 
