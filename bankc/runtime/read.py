@@ -3,8 +3,10 @@
 Order of checks in :func:`load_bank`, each failure its own :class:`bankc.errors.BankError`
 subclass naming the file and, where one applies, the HDF5 key:
 
-1. the file exists (``BankNotFoundError``) and is HDF5 (``BankNotHDF5Error``); it opens
-   (truncated or unreadable: ``BankCorruptError``);
+1. the file exists (``BankNotFoundError``) and is HDF5 (``BankNotHDF5Error``); its global
+   heap collections (where variable-length strings live) are well formed, walked here
+   before libhdf5 parses them, because libhdf5 loops forever on some malformed ones
+   (``BankCorruptError``); it opens (truncated or unreadable: ``BankCorruptError``);
 2. root attributes: format name (``BankFormatError``), MAJOR.MINOR version (unknown
    major: ``BankVersionError`` naming the supported one; newer minor: a
    :class:`BankVersionWarning`, then loaded);
@@ -26,6 +28,7 @@ subclass naming the file and, where one applies, the HDF5 key:
 from __future__ import annotations
 
 import math
+import mmap
 import os
 import re
 import warnings
@@ -60,6 +63,7 @@ MAX_OBJECTS = 4096
 SWITCHING_MODES = ("weights", "models")
 
 _ALLOWED_FILTERS = {1: "deflate", 2: "shuffle", 3: "fletcher32"}
+_H5_ERRORS = (KeyError, OSError, RuntimeError, ValueError, TypeError)  # what h5py raises on a bad file
 _MEMORY = "<memory>"
 
 
@@ -389,6 +393,41 @@ def _parse_version(file: str, text) -> tuple[int, int]:
     return int(m.group(1)), int(m.group(2))
 
 
+def _check_global_heaps(file: str) -> None:
+    """Walk every global heap collection of the file as libhdf5 does, without libhdf5.
+
+    A collection is ``GCOL``, version 1, 3 reserved bytes, its size (8 bytes), then objects
+    of a 16-byte header (index 2, reference count 2, reserved 4, size 8) and their data padded
+    to 8 bytes; index 0 is the free space, whose size counts its header. libhdf5 2.0 steps
+    from object to object by the stored sizes without checking them: a zero-sized free-space
+    object makes it loop forever, a huge one sends it outside the collection. A collection
+    whose objects do not tile it exactly is refused. (Lengths are 8 bytes, as bankc writes.)
+    """
+    with open(file, "rb") as fh:
+        size = os.fstat(fh.fileno()).st_size
+        if size == 0:
+            return
+        with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+            pos = mm.find(b"GCOL")
+            while pos >= 0:
+                if pos + 16 <= size and mm[pos + 4] == 1:
+                    end = pos + int.from_bytes(mm[pos + 8:pos + 16], "little")
+                    if not pos + 4096 <= end <= size:  # libhdf5 never writes one below 4096 bytes
+                        raise BankCorruptError(file, f"global heap collection at byte {pos} declares "
+                                               f"{end - pos} bytes (file of {size})")
+                    p = pos + 16
+                    while p + 16 <= end:
+                        index = int.from_bytes(mm[p:p + 2], "little")
+                        length = int.from_bytes(mm[p + 8:p + 16], "little")
+                        step = 16 + -(-length // 8) * 8 if index else length
+                        if step == 0 or p + step > end:
+                            raise BankCorruptError(
+                                file, f"global heap collection at byte {pos}: object {index} at byte "
+                                f"{p} declares {length} bytes, {end - p} remain")
+                        p += step
+                pos = mm.find(b"GCOL", pos + 4)
+
+
 def _nbytes(shape, dtype) -> int:
     n = 1
     for d in shape or ():
@@ -410,11 +449,15 @@ def _scan(file: str, h5file, h5py) -> dict:
     while stack:
         path, grp, depth = stack.pop()
         _scan_attrs(file, path, grp)
-        for name in grp:
+        try:
+            names = list(grp)
+        except _H5_ERRORS as exc:
+            raise BankCorruptError(file, f"links cannot be listed ({exc})", key=path) from None
+        for name in names:
             full = f"{path.rstrip('/')}/{name}"
             try:
                 link = grp.get(name, getlink=True)
-            except (KeyError, OSError, RuntimeError, ValueError, TypeError) as exc:
+            except _H5_ERRORS as exc:
                 raise BankHostileError(file, f"link cannot be inspected ({exc})", key=full) from None
             if isinstance(link, h5py.SoftLink):
                 raise BankHostileError(file, f"soft link to {link.path!r} refused", key=full)
@@ -425,7 +468,10 @@ def _scan(file: str, h5file, h5py) -> dict:
                 raise BankHostileError(file, f"link of kind {type(link).__name__} refused", key=full)
             if len(objects) >= MAX_OBJECTS:
                 raise BankHostileError(file, f"more than {MAX_OBJECTS} objects", key=full)
-            obj = grp[name]
+            try:
+                obj = grp[name]
+            except _H5_ERRORS as exc:
+                raise BankCorruptError(file, f"object cannot be opened ({exc})", key=full) from None
             objects[full] = obj
             if isinstance(obj, h5py.Group):
                 if depth + 1 > MAX_DEPTH:
@@ -462,12 +508,20 @@ def _scan_dataset(file: str, path: str, ds) -> int:
 
 
 def _scan_attrs(file: str, path: str, obj) -> None:
-    for name in obj.attrs:
-        aid = obj.attrs.get_id(name)
+    try:
+        names = list(obj.attrs)
+    except _H5_ERRORS as exc:
+        raise BankCorruptError(file, f"attributes cannot be listed ({exc})", key=path) from None
+    for name in names:
+        key = f"{path}@{name}" if path != "/" else f"/@{name}"
+        try:
+            aid = obj.attrs.get_id(name)
+        except _H5_ERRORS as exc:
+            raise BankCorruptError(file, f"attribute cannot be opened ({exc})", key=key) from None
         size = _nbytes(aid.shape, aid.dtype)
         if size > MAX_DATASET_BYTES:
-            raise BankHostileError(file, f"attribute declares {aid.shape} ({size} bytes)",
-                                   key=f"{path.rstrip('/') or ''}@{name}" if path != "/" else f"/@{name}")
+            raise BankHostileError(file, f"attribute declares shape {aid.shape} ({size} bytes), more "
+                                   f"than {MAX_DATASET_BYTES} bytes", key=key)
 
 
 def _dims(file: str, item: fmt.Item, shape: tuple, bound: dict) -> None:
@@ -615,6 +669,12 @@ def load_bank(path) -> Bank:
         raise BankCorruptError(file, f"cannot be read: {exc}") from None
     if not is_h5:
         raise BankNotHDF5Error(file, "not an HDF5 file (no HDF5 signature)")
+    try:
+        _check_global_heaps(file)
+    except OSError as exc:
+        if isinstance(exc, BankError):
+            raise
+        raise BankCorruptError(file, f"cannot be read: {exc}") from None
     key = None
     try:
         with h5py.File(file, "r", locking=False) as h5:
