@@ -1,0 +1,21 @@
+"""Reliability campaign of issue 7, part A: the bank file under attack.
+
+Helpers plus runnable scripts (run from the repository root)::
+
+    python -m tests.stress.corruption --n 10000 --seed 7 --workers 2   # item 1
+    python -m tests.stress.killed_writer --n 100 --seed 7              # item 3
+    python -m tests.stress.readers --readers 3 --rebuilds 10           # item 4
+
+Modules:
+
+    common.py         environment of child processes, the tiny build configs, the CLI command
+    mutations.py      seeded corruptions of a bank file (bytes and HDF5 structure)
+    pool.py           long-lived load_bank worker processes with a timeout (crash / hang)
+    _load_worker.py   the worker: load, compare with the original, report one JSON line
+    corruption.py     item 1: mutate, load in the pool, classify, count
+    killed_writer.py  item 3: SIGKILL `bankc build` at seeded moments, check the target
+    readers.py        item 4: readers loading a bank while it is rebuilt in place
+    _reader.py        one reader process of item 4
+
+The suite tests (``tests/test_reliability_bank.py``) run small versions of the same code.
+"""

@@ -1,0 +1,192 @@
+"""Item 3: ``bankc build`` killed with SIGKILL at seeded moments, over and over, in place.
+
+The target starts as a valid bank. Every round starts a build of the *other* of two tiny
+configs (they differ in ``switching.lam``, so the two banks have different content
+digests) onto the same target and kills it. Half the rounds draw the kill time uniformly
+over the measured duration of a whole build (mostly imports and compilation); the other
+half wait for the writer's temporary file to appear and kill within the measured write
+window (``write_bank``: HDF5 write, fsync, ``os.replace``), so the write phase is hit
+often although it lasts a few ms. After each kill the target must hold the previous
+bank byte for byte or the new one (loaded and verified by ``load_bank``); anything else
+is a lost bank. Temporary files left by a killed writer (``.NAME.*.tmp``, never the
+target's name) are loaded too, and the last round is a full build next to all of them.
+
+Run::
+
+    python -m tests.stress.killed_writer --n 100 --seed 7 --out benchmarks/results/reliability-killed-writer.txt
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .common import TwoBanks, build_command, child_env, digest_of, table, temp_files, two_banks
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@dataclass
+class KillResult:
+    """Counts of one killed-writer campaign.
+
+    Attributes
+    ----------
+    rounds : list of dict
+        One per kill: mode, delay, killed (False: the build had exited), outcome, stale.
+    outcomes : Counter
+        ``kept-previous`` / ``replaced-by-new`` / ``lost`` (target missing, unloadable, a
+        third digest, or the previous bank with changed bytes).
+    stale_loads : Counter
+        How ``load_bank`` took each leftover temporary file.
+    """
+
+    n: int
+    seed: int
+    timing: list = field(default_factory=list)
+    rounds: list = field(default_factory=list)
+    outcomes: Counter = field(default_factory=Counter)
+    stale_loads: Counter = field(default_factory=Counter)
+    stale_names: list = field(default_factory=list)
+    final_build_rc: int | None = None
+    final_digest_ok: bool = False
+    inspect_rc: int | None = None
+    seconds: float = 0.0
+
+    @property
+    def lost(self) -> int:
+        return self.outcomes["lost"]
+
+    def phase(self, r: dict) -> str:
+        if not r["killed"]:
+            return "exited before the kill"
+        if r["outcome"] == "replaced-by-new":
+            return "after os.replace"
+        return "while writing the temp file" if r["stale"] else "before the temp file"
+
+    def report(self) -> str:
+        t = self.timing
+        head = (f"killed writer: {self.n} SIGKILLs of `bankc build` (3x3 grid, hamiltonian), seed "
+                f"{self.seed}, {self.seconds:.1f} s; unkilled build {np.mean([x.total for x in t]):.2f} s, "
+                f"temp file after {np.mean([x.temp_seen for x in t]):.2f} s, replaced after "
+                f"{np.mean([x.replaced for x in t]):.3f} s")
+        rows = [(k, v) for k, v in sorted(self.outcomes.items())]
+        rows.append(("total lost", self.lost))
+        cells = Counter((r["mode"], self.phase(r), r["outcome"]) for r in self.rounds)
+        prow = [(m, p, o, c) for (m, p, o), c in sorted(cells.items())]
+        srow = [(k, v) for k, v in sorted(self.stale_loads.items())]
+        bad = [s for s in self.stale_names if not s.startswith(".") or not s.endswith(".tmp")]
+        lines = [head, "", table(rows, ("target after the kill", "count")), "",
+                 table(prow, ("kill timing", "where the writer was", "target", "count")), "",
+                 f"temporary files left by killed writers: {len(self.stale_names)} "
+                 f"(named .NAME.XXXXXXXX.tmp: {len(self.stale_names) - len(bad)}; other names: {len(bad)})"]
+        if srow:
+            lines += [table(srow, ("load_bank on a leftover temp file", "count"))]
+        lines += ["", f"full build next to the leftovers: exit code {self.final_build_rc}, "
+                  f"digest {'as expected' if self.final_digest_ok else 'WRONG'}; "
+                  f"`bankc inspect --validate` on the target: exit code {self.inspect_rc}"]
+        return "\n".join(lines)
+
+
+def run_kills(n: int, seed: int, banks: TwoBanks | None = None, workdir=None) -> KillResult:
+    """Kill ``n`` in-place builds (see the module docstring); return the counts.
+
+    ``banks``: the two tiny banks and their build timings (built here when None).
+    """
+    out = KillResult(n=n, seed=seed)
+    t_start = time.perf_counter()
+    env = child_env()
+    with tempfile.TemporaryDirectory(prefix="bankc-kill-", dir=workdir) as tmp:
+        work = Path(tmp)
+        banks = banks or two_banks(work)
+        configs, digests = banks.configs, banks.digests
+        out.timing = list(banks.timing)
+        target = work / "bank.h5"
+        shutil.copyfile(banks.paths[1], target)
+        total = max(x.total for x in out.timing)
+        write_window = max(float(np.median([x.replaced - x.temp_seen for x in out.timing])), 0.002)
+        current = 1  # the target holds bank b
+        seen_stale: set = set()
+        for i in range(n):
+            rng = np.random.default_rng([seed, i])
+            new = 1 - current
+            prev_sha = _sha256(target)
+            mode = "uniform over the build" if rng.random() < 0.5 else "within the write window"
+            delay = float(rng.uniform(0.0, 1.1 * total) if mode.startswith("uniform")
+                          else rng.uniform(0.0, write_window))
+            proc = subprocess.Popen(build_command(configs[new], target), env=env,
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            t0 = time.perf_counter()
+            if mode.startswith("within"):
+                while proc.poll() is None and not (set(temp_files(target)) - seen_stale):
+                    time.sleep(0.0005)
+                t0 = time.perf_counter()
+            while proc.poll() is None and time.perf_counter() - t0 < delay:
+                time.sleep(0.0005)
+            killed = proc.poll() is None
+            if killed:
+                proc.send_signal(signal.SIGKILL)
+            proc.wait()
+            stale = [p for p in temp_files(target) if p not in seen_stale]
+            seen_stale.update(stale)
+            digest, err = digest_of(target) if target.exists() else (None, "missing")
+            if digest == digests[current] and _sha256(target) == prev_sha:
+                outcome = "kept-previous"
+            elif digest == digests[new]:
+                outcome = "replaced-by-new"
+                current = new
+            else:
+                outcome = "lost"
+            out.outcomes[outcome] += 1
+            out.rounds.append({"mode": mode, "delay": delay, "killed": killed, "outcome": outcome,
+                               "stale": len(stale), "error": err})
+            for p in stale:
+                out.stale_names.append(p.name)
+                d, e = digest_of(p)
+                out.stale_loads["complete bank, never installed" if d in digests
+                                else f"rejected: {e}" if e else "OTHER DIGEST"] += 1
+            if outcome == "lost":
+                break
+        new = 1 - current
+        res = subprocess.run(build_command(configs[new], target), env=env, capture_output=True)
+        out.final_build_rc = res.returncode
+        out.final_digest_ok = digest_of(target)[0] == digests[new]
+        res = subprocess.run([sys.executable, "-c", "from bankc.cli import main; main()", "inspect",
+                              os.fspath(target), "--validate"], env=env, capture_output=True)
+        out.inspect_rc = res.returncode
+    out.seconds = time.perf_counter() - t_start
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--n", type=int, default=100, help="kills (default 100)")
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--out", type=Path, help="also write the report here")
+    args = ap.parse_args(argv)
+    res = run_kills(args.n, args.seed)
+    text = res.report() + "\n\ncommand: python -m tests.stress.killed_writer " + " ".join(
+        sys.argv[1:] if argv is None else argv) + "\n"
+    print(text, end="")
+    if args.out:
+        args.out.write_text(text)
+    ok = res.lost == 0 and res.final_build_rc == 0 and res.final_digest_ok and res.inspect_rc == 0
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
