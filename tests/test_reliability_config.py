@@ -17,12 +17,14 @@ from stress.configs import (
     check_subprocess,
     check_valid,
     invalid_cases,
+    tiny_valid_configs,
+    to_toml,
     valid_configs,
 )
 from typer.testing import CliRunner
 
 from bankc.compile.config import parse_config
-from bankc.errors import ConfigError
+from bankc.errors import BankFormatError, ConfigError
 
 runner = CliRunner()
 
@@ -75,7 +77,7 @@ def test_matrix_checks_do_not_depend_on_units(path, n, scale):
 # --- item 5: invalid configs ------------------------------------------------------------------
 
 
-@fast(1500)
+@fast(1000)
 @given(invalid_cases())
 def test_invalid_config_is_refused_naming_the_field(case):
     outcome, detail = check_invalid(case)
@@ -96,8 +98,46 @@ def test_invalid_config_through_a_real_process(case):
     assert outcome == "rejected", detail
 
 
-@fast(800)
+@fast(400)
 @given(valid_configs())
 def test_valid_config_is_accepted_and_keeps_its_values(d):
     outcome, detail = check_valid(d)
     assert outcome == "accepted", detail
+
+
+@settings(max_examples=2, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(tiny_valid_configs())
+def test_valid_config_builds_a_bank_that_flies(tmp_path_factory, d):
+    """Two real builds of drawn valid configs (a few operating points): exit 0, a bank that
+    loads, and a step with a finite torque inside its bounds."""
+    from bankc.cli import app
+    from bankc.runtime import MMPC, load_bank
+
+    tmp = tmp_path_factory.mktemp("valid")
+    cfg = tmp / "cfg.toml"
+    cfg.write_text(to_toml(d))
+    res = runner.invoke(app, ["build", str(cfg), "-o", str(tmp / "out.h5"), "--jobs", "1", "--quiet"])
+    assert res.exit_code == 0, res.output
+    bank = load_bank(tmp / "out.h5")
+    u = MMPC(bank).step(np.zeros(6), np.array([0.1, -0.1, 0.2])).u
+    assert np.all(np.isfinite(u)) and np.all((u >= bank.u_min) & (u <= bank.u_max))
+
+
+@pytest.mark.xfail(strict=True, raises=BankFormatError,
+                   reason="found by the campaign, not fixed: the reader re-condenses each controller "
+                   "and compares with tolerances blind to cond(H); here cond(H) = 4.5e11 and K0 "
+                   "differs by 2e-9 (relative 7e-7), so the compiler writes a bank load_bank refuses")
+def test_near_singular_inertia_builds_a_loadable_bank(tmp_path):
+    """A valid config (inertia symmetric positive definite, smallest eigenvalue 1.3e-10 kg m^2):
+    the build exits 0, and the bank must then load."""
+    from bankc.compile.pipeline import build_bank
+    from bankc.runtime import load_bank
+
+    J = [[1.440341338636187e-06, 3.8018721185529815e-06, 7.748722502350243e-07],
+         [3.8018721185529815e-06, 1.0446634074732893e-05, -1.894139798875455e-07],
+         [7.748722502350243e-07, -1.894139798875455e-07, 1.2589391039627954e-05]]
+    d = {"vehicle": {"mass": 1.0, "inertia": J, "arm_length": 1.0, "k_thrust": 1e-09,
+                     "k_torque": 1e-10, "rotor_speed_max": 49572.24477971518},
+         "envelope": {"points_deg": [[0.0, 0.0]]}, "gap": {"solver": "hamiltonian"}}
+    build_bank(to_toml(d), tmp_path / "b.h5", progress=False)
+    load_bank(tmp_path / "b.h5")

@@ -17,6 +17,7 @@ prints one row per mutation kind (tried / rejected cleanly / wrong field / wrong
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import math
 import os
@@ -492,6 +493,31 @@ def valid_configs(draw):
     for sec, fields in optional.items():
         if draw(st.booleans()):
             d[sec] = {k: draw(s) for k, s in fields.items() if draw(st.booleans())}
+    return d
+
+
+@st.composite
+def tiny_valid_configs(draw):
+    """Strategy: a :func:`valid_configs` draw cut down to a bank that builds in about a second
+    (at most 3 operating points, Hamiltonian nu-gap, N <= 10), on a vehicle near the paper's
+    (each parameter within a factor 2, sample time 1-20 ms). Wider vehicles are checked by
+    validation only (a near-singular inertia builds a bank the reader refuses: see
+    ``test_near_singular_inertia_builds_a_loadable_bank``)."""
+    d = copy.deepcopy(draw(valid_configs()))
+    pts = d["envelope"].get("points_deg")
+    d["envelope"] = ({"points_deg": pts[:3]} if pts else
+                     {"roll_deg": d["envelope"].get("roll_deg", [-60.0, 60.0]),
+                      "roll_count": min(d["envelope"].get("roll_count", 3), 3), "pitch_count": 1})
+    factor = st.floats(0.5, 2.0)
+    v = base_config("tuned")["vehicle"]
+    for key in ("mass", "arm_length", "k_thrust", "k_torque"):
+        v[key] *= draw(factor)
+    v["inertia"] = [j * draw(factor) for j in v["inertia"]]
+    d["vehicle"] = v
+    d.setdefault("gap", {})["solver"] = "hamiltonian"
+    d.setdefault("model", {})["sample_time"] = draw(st.floats(1e-3, 0.02))
+    if "mpc" in d:
+        d["mpc"]["horizon"] = min(d["mpc"].get("horizon", 5), 10)
     return d
 
 
