@@ -6,9 +6,9 @@ every JSON line ``{"id": i, "path": p}`` on stdin loads ``p`` and writes one JSO
 
 Outcomes: ``rejected`` (a BankError; ``detail`` = class name, ``key`` = HDF5 key),
 ``identical`` (every field of the Bank equals the reference's, digest included),
-``identical-newer-minor`` (the same, except a format version with a newer minor, which
-load_bank announced with a BankVersionWarning), ``different`` (``detail`` = the fields
-that differ), ``exception`` (anything that is not a BankError; ``detail`` = type name).
+``identical-version-label`` (the same, except the version label: another minor version of
+the supported major, which is not part of the digest; load_bank warns when it is newer
+than its own), ``different`` (``detail`` = the fields that differ), ``exception`` (anything that is not a BankError; ``detail`` = type name).
 A crash or a hang leaves no line; the pool notices.
 """
 
@@ -65,8 +65,9 @@ def classify_load(path: str, reference) -> dict:
             newer = any(issubclass(w.category, BankVersionWarning) for w in caught)
             if not diff:
                 out = {"outcome": "identical", "detail": ""}
-            elif diff == ["format_version"] and newer:
-                out = {"outcome": "identical-newer-minor", "detail": bank.format_version}
+            elif diff == ["format_version"]:
+                out = {"outcome": "identical-version-label",
+                       "detail": f"{bank.format_version}{' (BankVersionWarning)' if newer else ''}"}
             else:
                 out = {"outcome": "different", "detail": ",".join(diff)}
     out["warnings"] = sorted({w.category.__name__ for w in caught})

@@ -6,8 +6,10 @@ Every mutation must end in one of the accepted classes:
 * ``identical``: it loaded, and every array and attribute of the Bank, digest included,
   equals the original's (the mutation missed the content: free space, ``doc`` attributes,
   unread provenance, a swap of two equal arrays, ...);
-* ``identical-newer-minor``: the same, but the version attribute now names a newer minor
-  version, which load_bank loads by design and announces with a BankVersionWarning;
+* ``identical-version-label``: the same, but the root attribute ``format_version`` now names
+  another minor version of the supported major (it is not digested; load_bank reads any
+  1.x by design, with a BankVersionWarning when it is newer than its own); the
+  ``format_version`` of the Bank is the only field that differs;
 
 and never in a failure class: ``silent-wrong`` (loaded, content differs), ``other-exception``
 (not a BankError), ``crash`` (the worker died), ``hang`` (no answer within the timeout).
@@ -95,7 +97,7 @@ def outcome_class(res: dict) -> str:
         return "silent-wrong"
     if kind == "exception":
         return f"other-exception:{res['detail']}"
-    return kind  # identical, identical-newer-minor, crash, hang
+    return kind  # identical, identical-version-label, crash, hang
 
 
 def run_campaign(n: int, seed: int, workers: int = 2, *, bank=PAPER_BANK, timeout: float = 10.0,
