@@ -141,3 +141,26 @@ def test_near_singular_inertia_builds_a_loadable_bank(tmp_path):
          "envelope": {"points_deg": [[0.0, 0.0]]}, "gap": {"solver": "hamiltonian"}}
     build_bank(to_toml(d), tmp_path / "b.h5", progress=False)
     load_bank(tmp_path / "b.h5")
+
+
+# --- item 8: determinism ------------------------------------------------------------------------
+
+
+def test_separate_processes_with_other_hash_seeds_time_zones_and_jobs_give_one_digest(tmp_path):
+    """Three `bankc build` processes of a 4 x 3 grid (PYTHONHASHSEED 0 / 12345 / random, three
+    time zones, --jobs 1 / 2 / 3): one content digest, equal to a plain-h5py recomputation, and
+    it covers the gap matrix and the QPs but not the build time."""
+    from stress import determinism
+
+    from bankc.compile.config import default_config_text
+
+    cfg = tmp_path / "small.toml"
+    cfg.write_text(default_config_text().replace("roll_count = 10", "roll_count = 4")
+                   .replace("pitch_count = 10", "pitch_count = 3")
+                   .replace('solver = "sdp"', 'solver = "hamiltonian"'))
+    rows = determinism.run(str(cfg), determinism.VARIANTS[:3], timeout=300)
+    assert len({r["stored"] for r in rows}) == 1
+    assert all(r["recomputed"] == r["stored"] for r in rows)
+    items = set(rows[0]["items"])  # the file's own content_digest_items
+    assert {"/gap/matrix", "/controllers/H", "/provenance/config_toml"} <= items
+    assert "/provenance@created_utc" not in items
