@@ -9,6 +9,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 
 import h5py
 import numpy as np
@@ -341,6 +342,40 @@ def test_killed_writer_never_loses_the_bank(tiny_banks):
     assert all(n.startswith(".bank.h5.") and n.endswith(".tmp") for n in res.stale_names), report
     assert not [k for k in res.stale_loads if k == "OTHER DIGEST"], report
     assert res.final_build_rc == 0 and res.final_digest_ok and res.inspect_rc == 0, report
+    assert res.left_after_final == 0 and res.removed_by_final == len(res.stale_names), report
+
+
+def test_leftover_temp_files_go_only_when_no_writer_is_alive(tmp_path):
+    """Leftovers go when no writer of the folder holds its flock, and only the target's
+    ``.NAME.*.tmp`` files older than STALE_AGE; a live writer's lock stops the cleaning."""
+    import fcntl
+
+    from bankc.compile.write import STALE_AGE, remove_stale_temp_files, write_bank
+
+    from test_runtime_banks import bank_values
+
+    target = tmp_path / "bank.h5"
+    names = (".bank.h5.dead1.tmp", ".bank.h5.dead2.tmp", ".bank.h5.young.tmp", ".other.h5.dead.tmp",
+             "bank.h5.dead.tmp")
+    past = time.time() - STALE_AGE - 5.0
+    for name in names:
+        (tmp_path / name).write_bytes(b"partial")
+        if "young" not in name:
+            os.utime(tmp_path / name, (past, past))
+    live = os.open(tmp_path, os.O_RDONLY)
+    try:
+        fcntl.flock(live, fcntl.LOCK_SH | fcntl.LOCK_NB)  # a writer at work in the folder
+        assert remove_stale_temp_files(target) == []
+        assert len(list(tmp_path.iterdir())) == len(names)
+    finally:
+        os.close(live)
+    assert sorted(p.name for p in remove_stale_temp_files(target)) == [".bank.h5.dead1.tmp",
+                                                                        ".bank.h5.dead2.tmp"]
+    os.utime(tmp_path / ".bank.h5.young.tmp", (past, past))
+    write_bank(target, bank_values())  # a build cleans before it writes
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".other.h5.dead.tmp", "bank.h5",
+                                                          "bank.h5.dead.tmp"]
+    assert load_bank(target).n_controllers >= 1
 
 
 def test_temp_files_are_recognized_by_the_target_name(tmp_path):

@@ -4,12 +4,20 @@ Atomic replacement: the file is written to a temporary name in the target folder
 flushed and fsync'ed, then moved over the target with ``os.replace`` and the folder
 fsync'ed. A failure at any point removes the temporary file and leaves the previous
 bank (if any) untouched.
+
+A writer killed outright (SIGKILL, power loss) cannot remove its temporary file
+``.NAME.XXXXXXXX.tmp``; it never has the target's name and nothing reads it. Every writer
+holds a shared ``flock`` on the target folder while it writes, so the next writer that
+gets the folder's lock exclusively knows no other writer of that folder is alive and
+removes the leftovers (those unchanged for :data:`STALE_AGE` seconds, a margin for file
+systems whose locks do not reach other hosts).
 """
 
 from __future__ import annotations
 
 import os
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +25,62 @@ import numpy as np
 from bankc import format as fmt
 from bankc.errors import BankcValueError
 
-__all__ = ["write_bank", "bank_values"]
+__all__ = ["write_bank", "bank_values", "remove_stale_temp_files", "STALE_AGE"]
+
+#: Seconds a temporary file must have been left unchanged before it may count as a leftover.
+STALE_AGE = 60.0
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX: no folder lock, leftovers stay
+    fcntl = None
+
+
+def _lock_folder(folder: Path, how: str):
+    """An fd of ``folder`` holding a ``"shared"`` or ``"exclusive"`` flock, or None (held
+    elsewhere, or no flock here). Never waits."""
+    if fcntl is None:
+        return None
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, (fcntl.LOCK_SH if how == "shared" else fcntl.LOCK_EX) | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        return None
+    return fd
+
+
+def remove_stale_temp_files(target) -> list[Path]:
+    """Remove the temporary files that dead writers left next to ``target``.
+
+    Only when no writer of the folder is alive (its exclusive flock is free), and only the
+    files ``.NAME.*.tmp`` of ``target`` unchanged for :data:`STALE_AGE` seconds.
+
+    Returns
+    -------
+    list of Path
+        The files removed.
+    """
+    target = Path(target)
+    folder = target.parent if str(target.parent) else Path(".")
+    fd = _lock_folder(folder, "exclusive")
+    if fd is None:
+        return []
+    removed = []
+    try:
+        for p in folder.glob(f".{target.name}.*.tmp"):
+            try:
+                if time.time() - p.stat().st_mtime >= STALE_AGE:
+                    p.unlink()
+                    removed.append(p)
+            except OSError:
+                pass
+    finally:
+        os.close(fd)
+    return removed
 
 
 def bank_values(*, config, envelope, models, gaps, reduction, controllers, provenance,
@@ -154,6 +217,8 @@ def write_bank(path, vals: dict) -> Path:
     folder = target.parent if str(target.parent) else Path(".")
     if not folder.is_dir():
         raise FileNotFoundError(f"output folder does not exist: {folder}")
+    remove_stale_temp_files(target)
+    lock = _lock_folder(folder, "shared")  # the mark of a live writer, until the replace
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
     os.close(fd)
     try:
@@ -171,6 +236,9 @@ def write_bank(path, vals: dict) -> Path:
         except FileNotFoundError:
             pass
         raise
+    finally:
+        if lock is not None:
+            os.close(lock)
     try:
         dfd = os.open(folder, os.O_RDONLY)
         try:

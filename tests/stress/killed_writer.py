@@ -9,7 +9,8 @@ window (``write_bank``: HDF5 write, fsync, ``os.replace``), so the write phase i
 often although it lasts a few ms. After each kill the target must hold the previous
 bank byte for byte or the new one (loaded and verified by ``load_bank``); anything else
 is a lost bank. Temporary files left by a killed writer (``.NAME.*.tmp``, never the
-target's name) are loaded too, and the last round is a full build next to all of them.
+target's name) are loaded too; every later build runs next to them, and the last one, with
+them aged past ``STALE_AGE``, must remove them (``write_bank`` removes unlocked leftovers).
 
 Run::
 
@@ -32,6 +33,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from bankc.compile.write import STALE_AGE
 
 from .common import TwoBanks, build_command, child_env, digest_of, table, temp_files, two_banks
 
@@ -65,6 +68,8 @@ class KillResult:
     final_build_rc: int | None = None
     final_digest_ok: bool = False
     inspect_rc: int | None = None
+    removed_by_final: int = 0
+    left_after_final: int = 0
     seconds: float = 0.0
 
     @property
@@ -96,8 +101,9 @@ class KillResult:
                  f"(named .NAME.XXXXXXXX.tmp: {len(self.stale_names) - len(bad)}; other names: {len(bad)})"]
         if srow:
             lines += [table(srow, ("load_bank on a leftover temp file", "count"))]
-        lines += ["", f"full build next to the leftovers: exit code {self.final_build_rc}, "
-                  f"digest {'as expected' if self.final_digest_ok else 'WRONG'}; "
+        lines += ["", f"full build next to the leftovers (aged past STALE_AGE): exit code "
+                  f"{self.final_build_rc}, digest {'as expected' if self.final_digest_ok else 'WRONG'}, "
+                  f"leftovers removed {self.removed_by_final}, left {self.left_after_final}; "
                   f"`bankc inspect --validate` on the target: exit code {self.inspect_rc}"]
         return "\n".join(lines)
 
@@ -162,7 +168,13 @@ def run_kills(n: int, seed: int, banks: TwoBanks | None = None, workdir=None) ->
             if outcome == "lost":
                 break
         new = 1 - current
+        leftovers = temp_files(target)
+        past = time.time() - STALE_AGE - 1.0  # as old as a dead writer's file may get
+        for p in leftovers:
+            os.utime(p, (past, past))
         res = subprocess.run(build_command(configs[new], target), env=env, capture_output=True)
+        out.left_after_final = len(temp_files(target))
+        out.removed_by_final = len(leftovers) - len([p for p in leftovers if p.exists()])
         out.final_build_rc = res.returncode
         out.final_digest_ok = digest_of(target)[0] == digests[new]
         res = subprocess.run([sys.executable, "-c", "from bankc.cli import main; main()", "inspect",
@@ -184,7 +196,8 @@ def main(argv=None) -> int:
     print(text, end="")
     if args.out:
         args.out.write_text(text)
-    ok = res.lost == 0 and res.final_build_rc == 0 and res.final_digest_ok and res.inspect_rc == 0
+    ok = (res.lost == 0 and res.final_build_rc == 0 and res.final_digest_ok and res.inspect_rc == 0
+          and res.left_after_final == 0)
     return 0 if ok else 1
 
 
