@@ -5,9 +5,9 @@ Read as a covering problem: choose representatives so that every grid model lies
 strictly below the threshold from its representative (``gap < delta_th``), and then
 assign every grid point to its nearest representative by gap.
 
-* ``exact``: the minimum cover, a MILP solved by HiGHS (``scipy.optimize.milp``):
-  the fewest representatives and, among covers of that size, the smallest total gap
-  of the assignment (one lexicographically weighted objective).
+* ``exact``: the minimum cover, MILPs solved by HiGHS (``scipy.optimize.milp``): the
+  fewest representatives (a set cover) and, among covers of that size, the smallest
+  total gap of the assignment (a second MILP, run up to a problem size).
 * ``greedy``: repeatedly take the candidate covering the most uncovered points
   (ties: smaller total gap to them, then lower index).
 * ``sequential``: the paper's rule read literally in grid order: keep a model if its
@@ -55,6 +55,10 @@ class Reduction:
         Gap from each point's controller model to the farthest scenario of the point.
     n_scenarios : int
         S.
+    tie_break : bool
+        ``exact`` only: the total gap was minimized over the minimum covers (False: the
+        count is still the minimum; the tie-break was skipped as too large, see
+        :data:`EXACT_TIE_BREAK_MAX_PAIRS`).
     """
 
     representatives: np.ndarray
@@ -64,6 +68,7 @@ class Reduction:
     threshold: float
     worst_case_gap: np.ndarray | None = None
     n_scenarios: int = 1
+    tie_break: bool = False
 
     @property
     def representative_points(self) -> np.ndarray:
@@ -133,43 +138,86 @@ def assign_nearest(gap_matrix: np.ndarray, representatives: np.ndarray, n_scenar
     return assignment, radius, worst
 
 
-def _exact(W: np.ndarray, th: float) -> np.ndarray:
-    """One MILP, lexicographic by weight: BIG * (number of representatives) + total gap.
+#: The total-gap tie-break MILP of the exact method runs when the eligible (point,
+#: model) pairs are at most this many; measured on this 2-core machine: 640 pairs
+#: (100 models) 1-5 s, 11,248 pairs (400 models) 60-140 s.
+EXACT_TIE_BREAK_MAX_PAIRS = 5000
 
-    Rows i are grid points, columns j candidate models (W is M x K). Every assigned gap
-    is below th, so the total gap of any assignment is below M * th < BIG: no saving in
-    total gap can pay for one more representative. Given integral y the assignment
-    polytope is integral, so x stays continuous.
+
+def _min_cover(W: np.ndarray, th: float) -> np.ndarray:
+    """Minimum set cover (HiGHS MILP): the fewest candidates covering every point.
+
+    Each candidate costs 1 + eps * (its mean gap to the points it could cover), eps small
+    enough that the extra cost of any cover stays below 1: the count is the true minimum,
+    and among minimum covers the MILP prefers candidates nearer their points.
+    """
+    from scipy.optimize import Bounds, LinearConstraint, milp
+    from scipy.sparse import csr_matrix
+
+    M, K = W.shape
+    cover = W < th
+    n = np.maximum(cover.sum(axis=0), 1)
+    mean = np.where(cover, W, 0.0).sum(axis=0) / n / th  # in [0, 1)
+    eps = 0.5 / (K + 1)
+    res = milp(c=1.0 + eps * mean + 1e-9 * np.arange(K) / K,
+               constraints=[LinearConstraint(csr_matrix(cover.astype(float)), lb=1.0, ub=np.inf)],
+               integrality=np.ones(K), bounds=Bounds(0, 1), options={"mip_rel_gap": 1e-9})
+    if res.status != 0:
+        raise NumericalError(f"reduction: minimum-cover MILP failed: {res.message}")
+    y = np.round(res.x).astype(bool)
+    if not cover[:, y].any(axis=1).all():
+        raise NumericalError("reduction: the minimum-cover MILP returned a non-cover")
+    return np.flatnonzero(y)
+
+
+def _exact(W: np.ndarray, th: float) -> tuple[np.ndarray, bool]:
+    """The fewest representatives, then (when small enough) the smallest total gap.
+
+    Stage 1, :func:`_min_cover`, proves the minimum count k. Stage 2 (when the eligible
+    pairs number at most :data:`EXACT_TIE_BREAK_MAX_PAIRS`) minimizes the total gap of
+    the assignment over covers of k representatives; given integral y the assignment
+    polytope is integral, so x stays continuous. Rows i are grid points, columns j
+    candidate models (W is M x K).
+
+    Returns
+    -------
+    representatives : ndarray of int
+    tie_break : bool
+        Stage 2 ran (the total gap is the minimum over minimum covers).
     """
     from scipy.optimize import Bounds, LinearConstraint, milp
     from scipy.sparse import coo_matrix, csr_matrix, hstack
 
+    first = _min_cover(W, th)
     M, K = W.shape
     cover = W < th  # cover[i, j]: j may represent i
     ii, jj = np.nonzero(cover)  # allowed assignments x_ij
     E = ii.size
-    big = M * th + 1.0
-    c = np.concatenate([np.full(K, big), W[ii, jj] + 1e-9 * jj])  # tiny index tie-break
+    if E > EXACT_TIE_BREAK_MAX_PAIRS:
+        return first, False
+    c = np.concatenate([np.zeros(K), W[ii, jj] + 1e-9 * jj])  # tiny index tie-break
     # each i assigned exactly once: sum_j x_ij = 1
     A_assign = hstack([csr_matrix((M, K)), coo_matrix((np.ones(E), (ii, np.arange(E))), shape=(M, E))])
     # x_ij <= y_j
     A_link = hstack([coo_matrix((-np.ones(E), (np.arange(E), jj)), shape=(E, K)),
                      coo_matrix((np.ones(E), (np.arange(E), np.arange(E))), shape=(E, E))])
+    # exactly the minimum count
+    A_count = hstack([csr_matrix(np.ones((1, K))), csr_matrix((1, E))])
+    k = float(first.size)
     res = milp(
         c=c,
-        constraints=[LinearConstraint(A_assign, lb=1.0, ub=1.0), LinearConstraint(A_link, lb=-np.inf, ub=0.0)],
+        constraints=[LinearConstraint(A_assign, lb=1.0, ub=1.0), LinearConstraint(A_link, lb=-np.inf, ub=0.0),
+                     LinearConstraint(A_count, lb=k, ub=k)],
         integrality=np.concatenate([np.ones(K), np.zeros(E)]),
         bounds=Bounds(0, 1),
-        # the objective is ~BIG * k: the default relative gap (1e-4) could stop short of the
-        # total-gap tie-break, so close the gap to well below one tie-break unit
         options={"mip_rel_gap": 1e-9},
     )
     if res.status != 0:
-        raise NumericalError(f"reduction: minimum-cover MILP failed: {res.message}")
+        raise NumericalError(f"reduction: minimum-total-gap MILP failed: {res.message}")
     y = np.round(res.x[:K]).astype(bool)
     if not cover[:, y].any(axis=1).all():
-        raise NumericalError("reduction: the minimum-cover MILP returned a non-cover")
-    return np.flatnonzero(y)
+        raise NumericalError("reduction: the minimum-total-gap MILP returned a non-cover")
+    return np.flatnonzero(y), True
 
 
 def _greedy(W: np.ndarray, th: float) -> np.ndarray:
@@ -236,8 +284,9 @@ def reduce_bank(gap_matrix: np.ndarray, threshold: float, method: str = "exact",
         raise ConfigError("gap.threshold",
             f"{where}: no model lies below the gap threshold {threshold:g} from all {S} uncertainty "
             f"scenarios (best worst-case gap {best[i]:.4f}); raise gap.threshold or narrow [uncertainty]")
+    tie_break = False
     if method == "exact":
-        reps = _exact(W, threshold)
+        reps, tie_break = _exact(W, threshold)
     elif method == "greedy":
         reps = _greedy(W, threshold)
     elif method == "sequential":
@@ -250,4 +299,4 @@ def reduce_bank(gap_matrix: np.ndarray, threshold: float, method: str = "exact",
     if not used.all():  # greedy / sequential can keep a model every point finds a nearer one than
         reps = reps[used]
         assignment, radius, worst = assign_nearest(D, reps, S)
-    return Reduction(reps, assignment, radius, method, float(threshold), worst, S)
+    return Reduction(reps, assignment, radius, method, float(threshold), worst, S, tie_break)
