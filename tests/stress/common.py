@@ -54,6 +54,28 @@ def temp_files(target: Path) -> list[Path]:
     return sorted(p for p in target.parent.glob(f".{target.name}.*.tmp"))
 
 
+def script_parser(doc: str, n: tuple | None = None):
+    """argparse parser of a campaign script: ``--out``, and ``--n`` (``(default, what)``) with
+    ``--seed`` when the campaign is seeded."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=doc.split("\n")[0])
+    if n is not None:
+        ap.add_argument("--n", type=int, default=n[0], help=f"{n[1]} (default {n[0]})")
+        ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--out", type=Path, help="also write the report here")
+    return ap
+
+
+def publish(report: str, module: str, argv, out) -> None:
+    """Print a script's report with the command that made it; also write it to ``out``."""
+    args = sys.argv[1:] if argv is None else argv
+    text = f"{report}\n\ncommand: python -m tests.stress.{module} {' '.join(args)}\n"
+    print(text, end="")
+    if out:
+        Path(out).write_text(text)
+
+
 def table(rows: list[tuple], head: tuple) -> str:
     """Plain fixed-width table."""
     cells = [tuple(str(c) for c in head)] + [tuple(str(c) for c in r) for r in rows]

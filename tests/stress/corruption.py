@@ -21,7 +21,6 @@ Run::
 
 from __future__ import annotations
 
-import argparse
 import shutil
 import sys
 import tempfile
@@ -31,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import mutations
-from .common import PAPER_BANK, table
+from .common import PAPER_BANK, publish, script_parser, table
 from .pool import LoadPool
 
 FAILURES = ("silent-wrong", "other-exception", "crash", "hang")
@@ -140,22 +139,15 @@ def run_campaign(n: int, seed: int, workers: int = 2, *, bank=PAPER_BANK, timeou
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--n", type=int, default=10000, help="mutations (default 10000)")
-    ap.add_argument("--seed", type=int, default=7)
+    ap = script_parser(__doc__, n=(10000, "mutations"))
     ap.add_argument("--workers", type=int, default=2, help="load worker processes (default 2)")
     ap.add_argument("--start", type=int, default=0, help="index of the first mutation")
     ap.add_argument("--timeout", type=float, default=10.0, help="seconds per load before a hang")
     ap.add_argument("--keep", type=Path, help="folder for the files of failing mutations")
-    ap.add_argument("--out", type=Path, help="also write the report here")
     args = ap.parse_args(argv)
     res = run_campaign(args.n, args.seed, args.workers, timeout=args.timeout, keep=args.keep,
                        start=args.start)
-    text = res.report() + "\n\ncommand: python -m tests.stress.corruption " + " ".join(
-        sys.argv[1:] if argv is None else argv) + "\n"
-    print(text, end="")
-    if args.out:
-        args.out.write_text(text)
+    publish(res.report(), "corruption", argv, args.out)
     return 1 if any(res.count(f) for f in FAILURES) else 0
 
 

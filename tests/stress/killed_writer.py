@@ -19,7 +19,6 @@ Run::
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import os
 import shutil
@@ -36,7 +35,17 @@ import numpy as np
 
 from bankc.compile.write import STALE_AGE
 
-from .common import TwoBanks, build_command, child_env, digest_of, table, temp_files, two_banks
+from .common import (
+    TwoBanks,
+    build_command,
+    child_env,
+    digest_of,
+    publish,
+    script_parser,
+    table,
+    temp_files,
+    two_banks,
+)
 
 
 def _sha256(path: Path) -> str:
@@ -185,17 +194,10 @@ def run_kills(n: int, seed: int, banks: TwoBanks | None = None, workdir=None) ->
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--n", type=int, default=100, help="kills (default 100)")
-    ap.add_argument("--seed", type=int, default=7)
-    ap.add_argument("--out", type=Path, help="also write the report here")
+    ap = script_parser(__doc__, n=(100, "kills"))
     args = ap.parse_args(argv)
     res = run_kills(args.n, args.seed)
-    text = res.report() + "\n\ncommand: python -m tests.stress.killed_writer " + " ".join(
-        sys.argv[1:] if argv is None else argv) + "\n"
-    print(text, end="")
-    if args.out:
-        args.out.write_text(text)
+    publish(res.report(), "killed_writer", argv, args.out)
     ok = (res.lost == 0 and res.final_build_rc == 0 and res.final_digest_ok and res.inspect_rc == 0
           and res.left_after_final == 0)
     return 0 if ok else 1

@@ -14,7 +14,6 @@ Run::
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
 import subprocess
@@ -25,7 +24,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .common import TwoBanks, build_command, child_env, table, two_banks
+from .common import TwoBanks, build_command, child_env, publish, script_parser, table, two_banks
 
 
 @dataclass
@@ -122,17 +121,12 @@ def run_readers(readers: int = 3, rebuilds: int = 10, banks: TwoBanks | None = N
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = script_parser(__doc__)
     ap.add_argument("--readers", type=int, default=3, help="load_bank reader processes (default 3)")
     ap.add_argument("--rebuilds", type=int, default=10, help="in-place rebuilds (default 10)")
-    ap.add_argument("--out", type=Path, help="also write the report here")
     args = ap.parse_args(argv)
     res = run_readers(args.readers, args.rebuilds)
-    text = res.report() + "\n\ncommand: python -m tests.stress.readers " + " ".join(
-        sys.argv[1:] if argv is None else argv) + "\n"
-    print(text, end="")
-    if args.out:
-        args.out.write_text(text)
+    publish(res.report(), "readers", argv, args.out)
     ok = not res.failed_loads and not res.failed_opens and set(res.builds) == {0}
     return 0 if ok else 1
 
