@@ -8,6 +8,7 @@ build must equal it bit for bit).
 from __future__ import annotations
 
 import itertools
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,6 +26,7 @@ from bankc.compile.reduce import METHODS, reduce_bank, worst_case
 from bankc.errors import ConfigError, NumericalError
 
 TH = 0.2
+REPO = Path(__file__).resolve().parents[1]
 
 
 def _grid_config(n: int, extra: str = "", solver: str = "hamiltonian", half_width_deg: float = 60.0):
@@ -96,6 +98,24 @@ def test_pruned_build_keeps_the_representatives_and_assignment(full_and_pruned_1
     np.testing.assert_array_equal(a.representatives, b.representatives)
     np.testing.assert_array_equal(a.assignment, b.assignment)
     np.testing.assert_array_equal(a.coverage_radius, b.coverage_radius)
+
+
+def test_pruning_the_paper_banks_sdp_matrix_keeps_its_reduction():
+    """The committed paper bank (SDP nu-gaps): pruned through its own pivot rows, same bank."""
+    from conftest import read_bank_h5
+
+    vals, _ = read_bank_h5(REPO / "banks" / "paper.h5")
+    D = vals["/gap/matrix"]
+    th = float(vals["/gap@threshold"])
+    piv = choose_pivots(vals["/envelope/operating_points"], 10)
+    LB = lower_bounds(D[piv])
+    keep = (LB < th + PRUNE_MARGIN["nugap"]) | np.isin(np.arange(D.shape[0]), piv)[:, None]
+    keep |= keep.T
+    pruned = np.where(keep, D, LB)
+    assert np.all(D[~keep] >= th) and (~keep).mean() > 0.5
+    red = reduce_bank(pruned, th, str(vals["/reduction@method"]))
+    np.testing.assert_array_equal(red.representatives, vals["/reduction/representatives"])
+    np.testing.assert_array_equal(red.assignment, vals["/reduction/assignment"])
 
 
 @pytest.mark.slow

@@ -90,6 +90,7 @@ class BuildResult:
             "solver": self.gaps.solver,
             "threshold": self.reduction.threshold,
             "method": self.reduction.method,
+            "tie_break": bool(self.reduction.tie_break),
             "coverage_radius": float(self.reduction.coverage_radius.max()),
             "worst_case_gap": float(self.reduction.worst_case_gap.max()),
             "reduction_alternatives": self.alternatives,
@@ -210,7 +211,11 @@ def compile_bank(cfg: BuildConfig, *, jobs: int = 1, progress: bool = True, log=
                         reduce_bank(gaps.matrix, g.threshold, m, n_scenarios=S).representatives.size)
                     for m in METHODS}
     sec["reduce"] = time.perf_counter() - t
-    say(f"reduce ({red.method}): {len(env)} grid points -> {red.representatives.size} controllers"
+    tb = ""
+    if red.method == "exact":
+        tb = (", count proven minimal" + (", total gap minimal among those" if red.tie_break else
+              "; total-gap tie-break skipped (problem too large)"))
+    say(f"reduce ({red.method}{tb}): {len(env)} grid points -> {red.representatives.size} controllers"
         + (f" (worst-case gap over {S} scenarios <= {red.worst_case_gap.max():.4f})" if S > 1 else ""))
 
     t = time.perf_counter()
