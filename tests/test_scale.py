@@ -224,6 +224,9 @@ def test_mass_only_scenarios_give_the_nominal_bank_with_the_tightest_rotor_rows(
     heavy = "\n[uncertainty]\nmass_scale = [1.0, 1.4]\nmass_count = 3\n"
     res = build_bank(_grid_config(5, heavy), tmp_path / "b.h5", progress=False)
     assert res.models.n_scenarios == 3
+    assert res.gaps.n_computed == 25 * 24 // 2  # identical models are solved once
+    np.testing.assert_array_equal(res.gaps.matrix[::3, ::3], nominal.gaps.matrix)
+    assert np.all(res.gaps.matrix.reshape(25, 3, 25, 3)[np.arange(25), :, np.arange(25), :] == 0.0)
     # identical attitude models: the nu-gap between mass scenarios is 0, the cover is unchanged
     np.testing.assert_array_equal(res.reduction.representative_points, nominal.reduction.representatives)
     np.testing.assert_array_equal(res.reduction.assignment, nominal.reduction.assignment)

@@ -24,7 +24,7 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -64,6 +64,8 @@ class GapMatrix:
         Models whose gaps to every model gave the pruning bounds (empty without pruning).
     executor : str
         ``"local"`` or ``"dask"``.
+    solved : int or None
+        Pairs actually solved, when fewer than the computed entries (identical models).
     """
 
     matrix: np.ndarray
@@ -74,6 +76,7 @@ class GapMatrix:
     computed: np.ndarray | None = None
     pivots: np.ndarray | None = None
     executor: str = "local"
+    solved: int | None = None
 
     @property
     def pruned(self) -> bool:
@@ -82,7 +85,9 @@ class GapMatrix:
 
     @property
     def n_computed(self) -> int:
-        """Pairs solved (i < j)."""
+        """Pairs solved (i < j); pairs of identical models are copied, not solved."""
+        if self.solved is not None:
+            return self.solved
         K = self.matrix.shape[0]
         if self.computed is None:
             return K * (K - 1) // 2
@@ -329,6 +334,26 @@ def compute_gap_matrix(
         raise ValueError("prune=True needs the threshold")
     t0 = time.perf_counter()
     K = len(models)
+    # identical models (e.g. mass-only scenarios: the mass is not in eq. 5) are solved once
+    index: dict = {}
+    inv = np.array([index.setdefault(models.A[k].tobytes() + models.B[k].tobytes(), len(index))
+                    for k in range(K)], dtype=np.int64)
+    if len(index) < K:
+        uniq = np.unique(inv, return_index=True)[1]
+        sub = replace(models, operating_points=models.operating_points[uniq], A=models.A[uniq],
+                      B=models.B[uniq], A_continuous=models.A_continuous[uniq],
+                      B_continuous=models.B_continuous[uniq])
+        g = compute_gap_matrix(sub, metric=metric, solver=solver, jobs=jobs, progress=progress,
+                               executor=executor, scheduler=scheduler, retries=retries, prune=prune,
+                               threshold=threshold, pivots=pivots,
+                               coords=None if coords is None else np.asarray(coords)[uniq])
+        ix = np.ix_(inv, inv)
+        peak = g.peak_frequency[ix]
+        peak[inv[:, None] == inv[None, :]] = np.nan
+        return GapMatrix(g.matrix[ix], peak, metric, solver, time.perf_counter() - t0,
+                         computed=None if g.computed is None else g.computed[ix],
+                         pivots=None if g.pivots is None else uniq[g.pivots], executor=executor,
+                         solved=g.n_computed)
     ts = models.sample_time
     systems = [(models.A[j], models.B[j], models.C, models.D) for j in range(K)]
     symbols = [gapmod.prepare(s, dt=ts) for s in systems] if metric == "nugap" else [None] * K
