@@ -24,7 +24,7 @@ from stress.configs import (
 from typer.testing import CliRunner
 
 from bankc.compile.config import parse_config
-from bankc.errors import BankFormatError, ConfigError
+from bankc.errors import ConfigError
 
 runner = CliRunner()
 
@@ -123,13 +123,10 @@ def test_valid_config_builds_a_bank_that_flies(tmp_path_factory, d):
     assert np.all(np.isfinite(u)) and np.all((u >= bank.u_min) & (u <= bank.u_max))
 
 
-@pytest.mark.xfail(strict=True, raises=BankFormatError,
-                   reason="found by the campaign, not fixed: the reader re-condenses each controller "
-                   "and compares with tolerances blind to cond(H); here cond(H) = 4.5e11 and K0 "
-                   "differs by 2e-9 (relative 7e-7), so the compiler writes a bank load_bank refuses")
 def test_near_singular_inertia_builds_a_loadable_bank(tmp_path):
     """A valid config (inertia symmetric positive definite, smallest eigenvalue 1.3e-10 kg m^2):
-    the build exits 0, and the bank must then load."""
+    the build exits 0, and the bank must then load (found by the campaign: the reader compared K0,
+    a solve with H of cond 4.5e11, with a tolerance blind to cond(H) and refused the bank)."""
     from bankc.compile.pipeline import build_bank
     from bankc.runtime import load_bank
 

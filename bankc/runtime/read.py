@@ -322,10 +322,13 @@ class Bank:
             ref = dict(zip(("Phi", "Gamma", "H", "F"),
                            condense_lti(self.A[c], self.B[c], self.Q[c], self.R[c], self.P[c], N)))
             ref["K0"] = -np.linalg.solve(ref["H"], ref["F"])[:NU]
+            # K0 is a solve with H: two correct condensations differ by up to ~cond(H) eps
+            kappa = float(np.linalg.cond(ref["H"]))
             for name, want in ref.items():
                 got = getattr(self, name)[c]
                 scale = max(1.0, float(np.abs(want).max()))
-                if not np.allclose(got, want, rtol=1e-7, atol=1e-9 * scale):
+                rtol = 1e-7 if name != "K0" else max(1e-7, 64.0 * kappa * np.finfo(float).eps)
+                if not np.allclose(got, want, rtol=rtol, atol=rtol * 1e-2 * scale):
                     err = float(np.abs(got - want).max())
                     self._bad(name, f"{name} of controller {c} is not the condensation of A, B, Q, R, P "
                               f"(largest difference {err:.3g})")
