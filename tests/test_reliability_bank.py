@@ -342,7 +342,8 @@ def test_killed_writer_never_loses_the_bank(tiny_banks):
     assert all(n.startswith(".bank.h5.") and n.endswith(".tmp") for n in res.stale_names), report
     assert not [k for k in res.stale_loads if k == "OTHER DIGEST"], report
     assert res.final_build_rc == 0 and res.final_digest_ok and res.inspect_rc == 0, report
-    assert res.left_after_final == 0 and res.removed_by_final == len(res.stale_names), report
+    assert res.left_after_final == 0, report
+    assert res.removed_during + res.removed_by_final == len(res.stale_names), report
 
 
 def test_leftover_temp_files_go_only_when_no_writer_is_alive(tmp_path):

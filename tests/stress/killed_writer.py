@@ -65,6 +65,9 @@ class KillResult:
         third digest, or the previous bank with changed bytes).
     stale_loads : Counter
         How ``load_bank`` took each leftover temporary file.
+    removed_during, removed_by_final, left_after_final : int
+        Leftovers removed by later builds of the campaign (older than STALE_AGE by then), by
+        the final build (all aged past it first), and still there at the end.
     """
 
     n: int
@@ -77,6 +80,7 @@ class KillResult:
     final_build_rc: int | None = None
     final_digest_ok: bool = False
     inspect_rc: int | None = None
+    removed_during: int = 0
     removed_by_final: int = 0
     left_after_final: int = 0
     seconds: float = 0.0
@@ -107,7 +111,8 @@ class KillResult:
         lines = [head, "", table(rows, ("target after the kill", "count")), "",
                  table(prow, ("kill timing", "where the writer was", "target", "count")), "",
                  f"temporary files left by killed writers: {len(self.stale_names)} "
-                 f"(named .NAME.XXXXXXXX.tmp: {len(self.stale_names) - len(bad)}; other names: {len(bad)})"]
+                 f"(named .NAME.XXXXXXXX.tmp: {len(self.stale_names) - len(bad)}; other names: {len(bad)}); "
+                 f"removed by later builds once older than STALE_AGE = {STALE_AGE:g} s: {self.removed_during}"]
         if srow:
             lines += [table(srow, ("load_bank on a leftover temp file", "count"))]
         lines += ["", f"full build next to the leftovers (aged past STALE_AGE): exit code "
@@ -178,6 +183,7 @@ def run_kills(n: int, seed: int, banks: TwoBanks | None = None, workdir=None) ->
                 break
         new = 1 - current
         leftovers = temp_files(target)
+        out.removed_during = len(out.stale_names) - len(leftovers)
         past = time.time() - STALE_AGE - 1.0  # as old as a dead writer's file may get
         for p in leftovers:
             os.utime(p, (past, past))
