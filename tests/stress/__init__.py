@@ -1,4 +1,5 @@
-"""Reliability campaign of issue 7, part A: the bank file under attack.
+"""Reliability campaign of issue 7. Items 1-4, the bank file under attack, are below; items
+5-8 (configs.py, flight.py, faults.py, determinism.py) say in their own docstrings.
 
 Helpers plus runnable scripts (run from the repository root)::
 
@@ -8,7 +9,7 @@ Helpers plus runnable scripts (run from the repository root)::
 
 Modules:
 
-    common.py         environment of child processes, the tiny build configs, the CLI command
+    common.py         child-process environment, tiny configs and their banks, the CLI command
     mutations.py      seeded corruptions of a bank file (bytes and HDF5 structure)
     pool.py           long-lived load_bank worker processes with a timeout (crash / hang)
     _load_worker.py   the worker: load, compare with the original, report one JSON line
