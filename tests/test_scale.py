@@ -199,6 +199,18 @@ def test_robust_exact_cover_is_minimum_by_brute_force(seed):
         assert wc < th and red.worst_case_gap[i] == wc
 
 
+def test_time_limited_exact_reduction_returns_a_cover_and_a_proven_bound():
+    rng = np.random.default_rng(3)
+    X = rng.uniform(size=(300, 2))
+    D = np.minimum(np.sqrt(((X[:, None] - X[None]) ** 2).sum(-1)), 1.0)
+    red = reduce_bank(D, 0.12, "exact", time_limit=1e-3)
+    assert np.all(D[np.arange(300), red.representatives[red.assignment]] < 0.12)
+    assert 1 <= red.lower_bound <= red.representatives.size
+    assert red.representatives.size <= reduce_bank(D, 0.12, "greedy").representatives.size
+    if not red.proven_minimal:
+        assert not red.tie_break
+
+
 def test_scenario_models_are_the_linearization_with_scaled_inertia():
     cfg = _grid_config(3, UNC)
     env = make_envelope(cfg.envelope)

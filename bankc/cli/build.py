@@ -21,6 +21,9 @@ def _table(summary: dict) -> str:
         f"  models M -> M'    {s['M']} -> {s['M_reduced']}   ({s['method']}; "
         + ", ".join(f"{k} {v}" for k, v in s["reduction_alternatives"].items()) + ")",
     ]
+    if s["method"] == "exact" and not s["proven_minimal"]:
+        lines.append(f"  exact reduction   stopped at reduction.time_limit_s: M' = {s['M_reduced']} is the best "
+                     f"cover found, {s['lower_bound']} the proven lower bound")
     if s["scenarios"] > 1:
         lines.append(f"  scenarios         {s['scenarios']} per grid point ({s['models']} models); "
                      f"worst-case gap {s['worst_case_gap']:.4f}")

@@ -278,6 +278,8 @@ class BuildConfig:
     sample_time: float = 0.004
     gap: GapConfig = GapConfig()
     reduction_method: str = "exact"
+    #: Seconds the exact method's set-cover MILP may take (0: until proven optimal).
+    reduction_time_limit: float = 0.0
     mpc: MpcConfig = MpcConfig()
     switching: SwitchingConfig = SwitchingConfig()
     uncertainty: UncertaintyConfig | None = None
@@ -350,7 +352,7 @@ class BuildConfig:
             "model": {"sample_time": self.sample_time},
             "gap": {"metric": g.metric, "solver": g.solver, "threshold": g.threshold,
                     "prune": g.prune, "pivots": g.pivots},
-            "reduction": {"method": self.reduction_method},
+            "reduction": {"method": self.reduction_method, "time_limit_s": self.reduction_time_limit},
             "mpc": mpc,
             "switching": {"lam": s.lam, "mode": s.mode, "hysteresis_deg": s.hysteresis_deg},
         }
@@ -675,11 +677,19 @@ def _semantic(d: dict, source: str) -> BuildConfig:
         sample_time=ts,
         gap=gap,
         reduction_method=d.get("reduction", {}).get("method", "exact"),
+        reduction_time_limit=_time_limit("reduction.time_limit_s", d.get("reduction", {}).get("time_limit_s", 0.0)),
         mpc=mpc,
         switching=switching,
         uncertainty=uncertainty,
         source=source,
     )
+
+
+def _time_limit(path, value) -> float:
+    v = _finite(path, value)
+    if v < 0:
+        raise ConfigError(path, f"must be >= 0 s (0 = no limit), got {v!r}")
+    return v
 
 
 def _pivots(path, value) -> int:

@@ -91,6 +91,8 @@ class BuildResult:
             "threshold": self.reduction.threshold,
             "method": self.reduction.method,
             "tie_break": bool(self.reduction.tie_break),
+            "proven_minimal": bool(self.reduction.proven_minimal),
+            "lower_bound": int(self.reduction.lower_bound),
             "coverage_radius": float(self.reduction.coverage_radius.max()),
             "worst_case_gap": float(self.reduction.worst_case_gap.max()),
             "reduction_alternatives": self.alternatives,
@@ -206,13 +208,18 @@ def compile_bank(cfg: BuildConfig, *, jobs: int = 1, progress: bool = True, log=
 
     t = time.perf_counter()
     ops_deg = np.rad2deg(env.operating_points)
-    red = reduce_bank(gaps.matrix, g.threshold, cfg.reduction_method, n_scenarios=S, points_deg=ops_deg)
+    red = reduce_bank(gaps.matrix, g.threshold, cfg.reduction_method, n_scenarios=S, points_deg=ops_deg,
+                      time_limit=cfg.reduction_time_limit)
     alternatives = {m: (red.representatives.size if m == red.method else
-                        reduce_bank(gaps.matrix, g.threshold, m, n_scenarios=S).representatives.size)
+                        reduce_bank(gaps.matrix, g.threshold, m, n_scenarios=S,
+                                    time_limit=cfg.reduction_time_limit).representatives.size)
                     for m in METHODS}
     sec["reduce"] = time.perf_counter() - t
     tb = ""
-    if red.method == "exact":
+    if red.method == "exact" and not red.proven_minimal:
+        tb = (f", stopped at the time limit: {red.representatives.size} controllers, proven lower bound "
+              f"{red.lower_bound}")
+    elif red.method == "exact":
         tb = (", count proven minimal" + (", total gap minimal among those" if red.tie_break else
               "; total-gap tie-break skipped (problem too large)"))
     say(f"reduce ({red.method}{tb}): {len(env)} grid points -> {red.representatives.size} controllers"

@@ -59,6 +59,8 @@ class Reduction:
         ``exact`` only: the total gap was minimized over the minimum covers (False: the
         count is still the minimum; the tie-break was skipped as too large, see
         :data:`EXACT_TIE_BREAK_MAX_PAIRS`).
+    lower_bound : int
+        ``exact``: the proven lower bound on the count (== Mr unless stopped by the time limit).
     """
 
     representatives: np.ndarray
@@ -69,6 +71,12 @@ class Reduction:
     worst_case_gap: np.ndarray | None = None
     n_scenarios: int = 1
     tie_break: bool = False
+    lower_bound: int = 0
+
+    @property
+    def proven_minimal(self) -> bool:
+        """``exact`` only: the count is proven the minimum."""
+        return self.method == "exact" and self.lower_bound == self.representatives.size
 
     @property
     def representative_points(self) -> np.ndarray:
@@ -144,12 +152,21 @@ def assign_nearest(gap_matrix: np.ndarray, representatives: np.ndarray, n_scenar
 EXACT_TIE_BREAK_MAX_PAIRS = 5000
 
 
-def _min_cover(W: np.ndarray, th: float) -> np.ndarray:
+def _min_cover(W: np.ndarray, th: float, time_limit: float = 0.0) -> tuple[np.ndarray, int]:
     """Minimum set cover (HiGHS MILP): the fewest candidates covering every point.
 
     Each candidate costs 1 + eps * (its mean gap to the points it could cover), eps small
     enough that the extra cost of any cover stays below 1: the count is the true minimum,
     and among minimum covers the MILP prefers candidates nearer their points.
+
+    With ``time_limit`` > 0 s, HiGHS may stop early with its best cover (the greedy
+    cover if it found none better) and a proven lower bound on the count.
+
+    Returns
+    -------
+    representatives : ndarray of int
+    lower_bound : int
+        Proven lower bound on the count (equal to the count when optimal).
     """
     from scipy.optimize import Bounds, LinearConstraint, milp
     from scipy.sparse import csr_matrix
@@ -159,18 +176,30 @@ def _min_cover(W: np.ndarray, th: float) -> np.ndarray:
     n = np.maximum(cover.sum(axis=0), 1)
     mean = np.where(cover, W, 0.0).sum(axis=0) / n / th  # in [0, 1)
     eps = 0.5 / (K + 1)
+    options = {"mip_rel_gap": 1e-9}
+    if time_limit > 0:
+        options["time_limit"] = float(time_limit)
     res = milp(c=1.0 + eps * mean + 1e-9 * np.arange(K) / K,
                constraints=[LinearConstraint(csr_matrix(cover.astype(float)), lb=1.0, ub=np.inf)],
-               integrality=np.ones(K), bounds=Bounds(0, 1), options={"mip_rel_gap": 1e-9})
-    if res.status != 0:
+               integrality=np.ones(K), bounds=Bounds(0, 1), options=options)
+    if res.status == 0:
+        y = np.round(res.x).astype(bool)
+        if not cover[:, y].any(axis=1).all():
+            raise NumericalError("reduction: the minimum-cover MILP returned a non-cover")
+        return np.flatnonzero(y), int(y.sum())
+    if res.status != 1 or time_limit <= 0:  # 1: the time limit
         raise NumericalError(f"reduction: minimum-cover MILP failed: {res.message}")
-    y = np.round(res.x).astype(bool)
-    if not cover[:, y].any(axis=1).all():
-        raise NumericalError("reduction: the minimum-cover MILP returned a non-cover")
-    return np.flatnonzero(y)
+    bound = getattr(res, "mip_dual_bound", None)
+    lower = int(np.ceil(bound - 1e-6)) if bound is not None and np.isfinite(bound) else 1
+    best = _greedy(W, th)
+    if res.x is not None:
+        y = np.round(res.x).astype(bool)
+        if cover[:, y].any(axis=1).all() and y.sum() <= best.size:
+            best = np.flatnonzero(y)
+    return best, min(lower, best.size)
 
 
-def _exact(W: np.ndarray, th: float) -> tuple[np.ndarray, bool]:
+def _exact(W: np.ndarray, th: float, time_limit: float = 0.0) -> tuple[np.ndarray, bool, int]:
     """The fewest representatives, then (when small enough) the smallest total gap.
 
     Stage 1, :func:`_min_cover`, proves the minimum count k. Stage 2 (when the eligible
@@ -184,17 +213,19 @@ def _exact(W: np.ndarray, th: float) -> tuple[np.ndarray, bool]:
     representatives : ndarray of int
     tie_break : bool
         Stage 2 ran (the total gap is the minimum over minimum covers).
+    lower_bound : int
+        Proven lower bound on the count (the count itself unless stage 1 hit its time limit).
     """
     from scipy.optimize import Bounds, LinearConstraint, milp
     from scipy.sparse import coo_matrix, csr_matrix, hstack
 
-    first = _min_cover(W, th)
+    first, lower = _min_cover(W, th, time_limit)
     M, K = W.shape
     cover = W < th  # cover[i, j]: j may represent i
     ii, jj = np.nonzero(cover)  # allowed assignments x_ij
     E = ii.size
-    if E > EXACT_TIE_BREAK_MAX_PAIRS:
-        return first, False
+    if E > EXACT_TIE_BREAK_MAX_PAIRS or lower < first.size:
+        return first, False, lower
     c = np.concatenate([np.zeros(K), W[ii, jj] + 1e-9 * jj])  # tiny index tie-break
     # each i assigned exactly once: sum_j x_ij = 1
     A_assign = hstack([csr_matrix((M, K)), coo_matrix((np.ones(E), (ii, np.arange(E))), shape=(M, E))])
@@ -217,7 +248,7 @@ def _exact(W: np.ndarray, th: float) -> tuple[np.ndarray, bool]:
     y = np.round(res.x[:K]).astype(bool)
     if not cover[:, y].any(axis=1).all():
         raise NumericalError("reduction: the minimum-total-gap MILP returned a non-cover")
-    return np.flatnonzero(y), True
+    return np.flatnonzero(y), True, lower
 
 
 def _greedy(W: np.ndarray, th: float) -> np.ndarray:
@@ -247,7 +278,8 @@ def _sequential(W: np.ndarray, th: float, S: int) -> np.ndarray:
 
 
 def reduce_bank(gap_matrix: np.ndarray, threshold: float, method: str = "exact", *,
-                n_scenarios: int = 1, points_deg: np.ndarray | None = None) -> Reduction:
+                n_scenarios: int = 1, points_deg: np.ndarray | None = None,
+                time_limit: float = 0.0) -> Reduction:
     """Reduce the models of M grid points to M' representatives.
 
     Parameters
@@ -261,6 +293,9 @@ def reduce_bank(gap_matrix: np.ndarray, threshold: float, method: str = "exact",
         S, uncertainty scenarios per grid point (model k = point * S + scenario).
     points_deg : ndarray, shape (M, 2), optional
         Operating points in degrees, for error messages.
+    time_limit : float
+        ``exact``: seconds the set-cover MILP may take (0: until optimal). When it stops
+        early the count is the best found, ``lower_bound`` what HiGHS proved.
 
     Returns
     -------
@@ -285,8 +320,9 @@ def reduce_bank(gap_matrix: np.ndarray, threshold: float, method: str = "exact",
             f"{where}: no model lies below the gap threshold {threshold:g} from all {S} uncertainty "
             f"scenarios (best worst-case gap {best[i]:.4f}); raise gap.threshold or narrow [uncertainty]")
     tie_break = False
+    lower = None
     if method == "exact":
-        reps, tie_break = _exact(W, threshold)
+        reps, tie_break, lower = _exact(W, threshold, time_limit)
     elif method == "greedy":
         reps = _greedy(W, threshold)
     elif method == "sequential":
@@ -299,4 +335,5 @@ def reduce_bank(gap_matrix: np.ndarray, threshold: float, method: str = "exact",
     if not used.all():  # greedy / sequential can keep a model every point finds a nearer one than
         reps = reps[used]
         assignment, radius, worst = assign_nearest(D, reps, S)
-    return Reduction(reps, assignment, radius, method, float(threshold), worst, S, tie_break)
+    return Reduction(reps, assignment, radius, method, float(threshold), worst, S, tie_break,
+                     lower if lower is not None else reps.size)
