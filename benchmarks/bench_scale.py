@@ -6,7 +6,9 @@
 
 Every build is the default (paper) config on an n x n grid over the same +-60 deg
 envelope, with the Hamiltonian nu-gap solver and the exact reduction, through
-``bankc.compile.pipeline.build_bank`` (the local executor, ``--jobs`` = workers).
+``bankc.compile.pipeline.build_bank`` (the local executor, ``--jobs`` = workers). The exact
+set cover runs with ``reduction.time_limit_s = --time-limit`` (default 120 s); a row whose
+M' is not proven minimal shows HiGHS's lower bound as ``(>= L)``.
 
 Unpruned builds above ``--max-full-pairs`` pairs (the 2,500-model one: 3,123,750 pairs,
 about 50 CPU-minutes) are not run in full: the gap stage is timed on ``--sample-pairs``
@@ -42,9 +44,10 @@ from bankc.compile.pipeline import build_bank  # noqa: E402
 TARGET_2500_PRUNED_S = 15 * 60.0
 
 
-def grid_config(n: int):
+def grid_config(n: int, time_limit: float):
     text = (default_config_text().replace("roll_count = 10", f"roll_count = {n}")
-            .replace("pitch_count = 10", f"pitch_count = {n}"))
+            .replace("pitch_count = 10", f"pitch_count = {n}")
+            .replace('method = "exact"', f'method = "exact"\ntime_limit_s = {time_limit!r}'))
     return parse_config(text).with_overrides(solver="hamiltonian")
 
 
@@ -77,6 +80,8 @@ def main(argv=None):
     ap.add_argument("--workers", default="1,2")
     ap.add_argument("--max-full-pairs", type=int, default=100_000)
     ap.add_argument("--sample-pairs", type=int, default=20_000)
+    ap.add_argument("--time-limit", type=float, default=120.0,
+                    help="reduction.time_limit_s of the exact set cover (s); 0 = until proven")
     ap.add_argument("--out", default=None, help="also write the JSON here")
     args = ap.parse_args(argv)
     sizes = [int(s) for s in (args.sizes or ("10,20" if args.quick else "10,20,50")).split(",")]
@@ -85,7 +90,7 @@ def main(argv=None):
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for n in sizes:
-            cfg = grid_config(n)
+            cfg = grid_config(n, args.time_limit)
             K = n * n
             pairs = K * (K - 1) // 2
             for w in workers:
@@ -112,7 +117,9 @@ def main(argv=None):
                                  "pairs_per_s": done / res.seconds["gap_matrix"],
                                  "skipped_fraction": 1.0 - done / pairs, "reduce_s": res.seconds["reduce"],
                                  "M_reduced": int(res.reduction.representatives.size),
-                                 "tie_break": bool(res.reduction.tie_break), "same_as_full": None})
+                                 "tie_break": bool(res.reduction.tie_break),
+                                 "proven_minimal": bool(res.reduction.proven_minimal),
+                                 "lower_bound": int(res.reduction.lower_bound), "same_as_full": None})
                     print(f"  {tag}: {total:.1f} s, {done} pairs", file=sys.stderr)
                 if True in results and False in results:
                     a, b = results[True].reduction, results[False].reduction
@@ -127,6 +134,8 @@ def main(argv=None):
         build = "-" if r["total_s"] is None else f"{r['total_s']:.1f}"
         red = "-" if r["reduce_s"] is None else f"{r['reduce_s']:.1f}"
         mr = "-" if r["M_reduced"] is None else str(r["M_reduced"])
+        if r.get("proven_minimal") is False:
+            mr += f" (>= {r['lower_bound']})"
         same = "-" if r["same_as_full"] is None else ("yes" if r["same_as_full"] else "NO")
         gap = f"{r['gap_s']:.1f}" + ("*" if r["sampled"] else "")
         print(f"{r['models']:6d} {r['workers']:7d} {'on' if r['prune'] else 'off':>8s} {r['pairs_computed']:14d} "
