@@ -334,7 +334,7 @@ def tiny_banks(tmp_path_factory):
 def test_killed_writer_never_loses_the_bank(tiny_banks):
     res = killed_writer.run_kills(20, SEED, banks=tiny_banks)
     report = res.report()
-    assert res.lost == 0 and len(res.rounds) == 20, report
+    assert res.lost == 0 and sum(r["killed"] for r in res.rounds) == 20, report
     assert set(res.outcomes) <= {"kept-previous", "replaced-by-new"}, report
     phases = {res.phase(r) for r in res.rounds}
     assert {"before the temp file", "after os.replace"} <= phases, report  # both sides were hit

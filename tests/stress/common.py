@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -14,15 +15,34 @@ TESTS = ROOT / "tests"
 PAPER_BANK = ROOT / "banks" / "paper.h5"
 
 
-def child_env(**extra) -> dict:
-    """Environment of a child process: one BLAS thread, bankc and tests/ importable."""
+def child_env(src=None, **extra) -> dict:
+    """Environment of a child process: one BLAS thread, bankc (from ``src``, default the
+    repository) and tests/ importable."""
     env = dict(os.environ)
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         env[var] = "1"
-    path = [str(ROOT), str(TESTS)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
+    path = [str(src or ROOT), str(TESTS)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
     env["PYTHONPATH"] = os.pathsep.join(path)
     env.update(extra)
     return env
+
+
+def snapshot_source(folder: Path) -> Path:
+    """Copy the bankc package into ``folder/src`` and return that folder.
+
+    Campaigns that compare builds run them from the copy (with it as the working
+    directory, so ``python -c`` does not import the repository's), so that edits made to
+    the tree while they run cannot change what a build writes.
+    """
+    src = Path(folder) / "src"
+    shutil.copytree(ROOT / "bankc", src / "bankc", ignore=shutil.ignore_patterns("__pycache__"))
+    return src
+
+
+def child(cmd: list, src: Path, wait: bool = False, **kw):
+    """Start (``Popen``) or run (``wait``) ``cmd`` with bankc from ``src``, one BLAS thread."""
+    kw = {"env": child_env(src), "cwd": src, **kw}
+    return subprocess.run(cmd, **kw) if wait else subprocess.Popen(cmd, **kw)
 
 
 def tiny_config(lam: float = 0.5) -> str:
@@ -103,12 +123,11 @@ class Timing:
     replaced: float
 
 
-def timed_build(config: Path, target: Path, env: dict) -> Timing:
-    """Run one build to completion, polling the folder every 0.5 ms."""
+def timed_build(config: Path, target: Path, src: Path) -> Timing:
+    """Run one build (bankc from ``src``) to completion, polling the folder every 0.5 ms."""
     before = target.stat().st_ino if target.exists() else None
     t0 = time.perf_counter()
-    proc = subprocess.Popen(build_command(config, target), env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    proc = child(build_command(config, target), src, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     temp_seen = replaced = None
     while proc.poll() is None:
         now = time.perf_counter() - t0
@@ -125,22 +144,23 @@ def timed_build(config: Path, target: Path, env: dict) -> Timing:
 
 @dataclass
 class TwoBanks:
-    """The banks of :func:`tiny_config` with ``lam`` 0.5 (a) and 0.25 (b), and their builds."""
+    """The banks of :func:`tiny_config` with ``lam`` 0.5 (a) and 0.25 (b), their builds, and
+    the copy of bankc (``src``) every later build must use to reproduce them."""
 
     configs: list
     paths: list
     digests: list
     timing: list
+    src: Path
 
 
 def two_banks(folder: Path) -> TwoBanks:
-    """Build banks a and b in ``folder`` with the CLI, timing each build."""
-    env = child_env()
-    out = TwoBanks([], [], [], [])
+    """Build banks a and b in ``folder`` with the CLI of a snapshot of bankc, timing each build."""
+    out = TwoBanks([], [], [], [], snapshot_source(folder))
     for name, lam in (("a", 0.5), ("b", 0.25)):
         cfg, path = folder / f"{name}.toml", folder / f"{name}.h5"
         cfg.write_text(tiny_config(lam))
-        out.timing.append(timed_build(cfg, path, env))
+        out.timing.append(timed_build(cfg, path, out.src))
         out.configs.append(cfg)
         out.paths.append(path)
         out.digests.append(digest_of(path)[0])

@@ -38,7 +38,7 @@ from bankc.compile.write import STALE_AGE
 from .common import (
     TwoBanks,
     build_command,
-    child_env,
+    child,
     digest_of,
     publish,
     script_parser,
@@ -59,7 +59,8 @@ class KillResult:
     Attributes
     ----------
     rounds : list of dict
-        One per kill: mode, delay, killed (False: the build had exited), outcome, stale.
+        One per round: mode, delay, killed (False: the build had exited first; rounds go on
+        until ``n`` SIGKILLs were delivered), outcome, stale.
     outcomes : Counter
         ``kept-previous`` / ``replaced-by-new`` / ``lost`` (target missing, unloadable, a
         third digest, or the previous bank with changed bytes).
@@ -98,8 +99,9 @@ class KillResult:
 
     def report(self) -> str:
         t = self.timing
-        head = (f"killed writer: {self.n} SIGKILLs of `bankc build` (3x3 grid, hamiltonian), seed "
-                f"{self.seed}, {self.seconds:.1f} s; unkilled build {np.mean([x.total for x in t]):.2f} s, "
+        kills = sum(r["killed"] for r in self.rounds)
+        head = (f"killed writer: {kills} SIGKILLs of `bankc build` (3x3 grid, hamiltonian) in "
+                f"{len(self.rounds)} rounds, seed {self.seed}, {self.seconds:.1f} s; unkilled build {np.mean([x.total for x in t]):.2f} s, "
                 f"temp file after {np.mean([x.temp_seen for x in t]):.2f} s, replaced after "
                 f"{np.mean([x.replaced for x in t]):.3f} s")
         rows = [(k, v) for k, v in sorted(self.outcomes.items())]
@@ -113,6 +115,9 @@ class KillResult:
                  f"temporary files left by killed writers: {len(self.stale_names)} "
                  f"(named .NAME.XXXXXXXX.tmp: {len(self.stale_names) - len(bad)}; other names: {len(bad)}); "
                  f"removed by later builds once older than STALE_AGE = {STALE_AGE:g} s: {self.removed_during}"]
+        for r in self.rounds:
+            if r["outcome"] == "lost":
+                lines += [f"LOST: {r}"]
         if srow:
             lines += [table(srow, ("load_bank on a leftover temp file", "count"))]
         lines += ["", f"full build next to the leftovers (aged past STALE_AGE): exit code "
@@ -129,7 +134,6 @@ def run_kills(n: int, seed: int, banks: TwoBanks | None = None, workdir=None) ->
     """
     out = KillResult(n=n, seed=seed)
     t_start = time.perf_counter()
-    env = child_env()
     with tempfile.TemporaryDirectory(prefix="bankc-kill-", dir=workdir) as tmp:
         work = Path(tmp)
         banks = banks or two_banks(work)
@@ -141,15 +145,17 @@ def run_kills(n: int, seed: int, banks: TwoBanks | None = None, workdir=None) ->
         write_window = max(float(np.median([x.replaced - x.temp_seen for x in out.timing])), 0.002)
         current = 1  # the target holds bank b
         seen_stale: set = set()
-        for i in range(n):
+        i = 0
+        while sum(r["killed"] for r in out.rounds) < n and i < 3 * n:  # n SIGKILLs delivered
             rng = np.random.default_rng([seed, i])
+            i += 1
             new = 1 - current
             prev_sha = _sha256(target)
             mode = "uniform over the build" if rng.random() < 0.5 else "within the write window"
             delay = float(rng.uniform(0.0, 1.1 * total) if mode.startswith("uniform")
                           else rng.uniform(0.0, write_window))
-            proc = subprocess.Popen(build_command(configs[new], target), env=env,
-                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            proc = child(build_command(configs[new], target), banks.src, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
             t0 = time.perf_counter()
             if mode.startswith("within"):
                 while proc.poll() is None and not (set(temp_files(target)) - seen_stale):
@@ -173,7 +179,8 @@ def run_kills(n: int, seed: int, banks: TwoBanks | None = None, workdir=None) ->
                 outcome = "lost"
             out.outcomes[outcome] += 1
             out.rounds.append({"mode": mode, "delay": delay, "killed": killed, "outcome": outcome,
-                               "stale": len(stale), "error": err})
+                               "stale": len(stale), "error": err, "digest": digest,
+                               "same_bytes": _sha256(target) == prev_sha if target.exists() else False})
             for p in stale:
                 out.stale_names.append(p.name)
                 d, e = digest_of(p)
@@ -187,13 +194,13 @@ def run_kills(n: int, seed: int, banks: TwoBanks | None = None, workdir=None) ->
         past = time.time() - STALE_AGE - 1.0  # as old as a dead writer's file may get
         for p in leftovers:
             os.utime(p, (past, past))
-        res = subprocess.run(build_command(configs[new], target), env=env, capture_output=True)
+        res = child(build_command(configs[new], target), banks.src, wait=True, capture_output=True)
         out.left_after_final = len(temp_files(target))
         out.removed_by_final = len(leftovers) - len([p for p in leftovers if p.exists()])
         out.final_build_rc = res.returncode
         out.final_digest_ok = digest_of(target)[0] == digests[new]
-        res = subprocess.run([sys.executable, "-c", "from bankc.cli import main; main()", "inspect",
-                              os.fspath(target), "--validate"], env=env, capture_output=True)
+        res = child([sys.executable, "-c", "from bankc.cli import main; main()", "inspect",
+                     os.fspath(target), "--validate"], banks.src, wait=True, capture_output=True)
         out.inspect_rc = res.returncode
     out.seconds = time.perf_counter() - t_start
     return out

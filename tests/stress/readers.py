@@ -24,7 +24,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .common import TwoBanks, build_command, child_env, publish, script_parser, table, two_banks
+from .common import TwoBanks, build_command, child, publish, script_parser, table, two_banks
 
 
 @dataclass
@@ -81,7 +81,6 @@ def run_readers(readers: int = 3, rebuilds: int = 10, banks: TwoBanks | None = N
     """
     out = ReadersResult(readers=readers, rebuilds=rebuilds)
     t_start = time.perf_counter()
-    env = child_env()
     with tempfile.TemporaryDirectory(prefix="bankc-readers-", dir=workdir) as tmp:
         work = Path(tmp)
         target, stop = work / "bank.h5", work / "stop"
@@ -89,8 +88,8 @@ def run_readers(readers: int = 3, rebuilds: int = 10, banks: TwoBanks | None = N
         configs = banks.configs
         names = {d: f"bank {n}" for d, n in zip(banks.digests, "ab")}
         shutil.copyfile(banks.paths[0], target)
-        procs = [subprocess.Popen([sys.executable, "-m", "stress._reader", str(target), str(stop), how],
-                                  env=env, stdout=subprocess.PIPE, text=True)
+        procs = [child([sys.executable, "-m", "stress._reader", str(target), str(stop), how], banks.src,
+                       stdout=subprocess.PIPE, text=True)
                  for how in ["load_bank"] * readers + ["h5py"]]
         try:
             for p in procs:
@@ -98,8 +97,8 @@ def run_readers(readers: int = 3, rebuilds: int = 10, banks: TwoBanks | None = N
                     raise RuntimeError("a reader did not start")
             for i in range(rebuilds):
                 inode = target.stat().st_ino
-                res = subprocess.run(build_command(configs[(i + 1) % 2], target), env=env,
-                                     capture_output=True, text=True)
+                res = child(build_command(configs[(i + 1) % 2], target), banks.src, wait=True,
+                            capture_output=True, text=True)
                 out.builds.append(res.returncode)
                 if res.returncode:
                     out.build_errors.append(res.stderr.strip()[-300:])
