@@ -361,6 +361,14 @@ def test_cli_builds_on_a_dask_scheduler(cluster, tmp_path):
     assert sb["executor"] == "dask" and sa["content_digest"] == sb["content_digest"]
     bad = runner.invoke(app, ["build", str(cfg), "-o", str(tmp_path / "c.h5"), "--executor", "dask"])
     assert bad.exit_code == 2 and "--scheduler" in bad.output
+    # a scheduler that does not answer: exit 2 naming the option, nothing written
+    import dask.config
+
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        gone = runner.invoke(app, ["build", str(cfg), "-o", str(tmp_path / "d.h5"), "-q",
+                                   "--executor", "dask", "--scheduler", "tcp://127.0.0.1:9"])
+    assert gone.exit_code == 2 and "--scheduler: cannot connect" in gone.output, gone.output
+    assert not (tmp_path / "d.h5").exists()
 
 
 _FAILS: dict = {}

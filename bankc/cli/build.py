@@ -91,7 +91,10 @@ def build_command(
                          method=method, prune=prune, executor=executor, scheduler=scheduler,
                          progress=not quiet, log=log)
     except ConfigError as exc:
-        typer.echo(f"error: bad config: {exc}", err=True)
+        if exc.path in ("executor", "scheduler"):  # an option, not the config
+            typer.echo(f"error: --{exc.path}: {exc.message}", err=True)
+        else:
+            typer.echo(f"error: bad config: {exc}", err=True)
         raise typer.Exit(2) from None
     except NumericalError as exc:
         typer.echo(f"error: numerical failure: {exc}", err=True)
