@@ -114,7 +114,7 @@ def assign_nearest(gap_matrix: np.ndarray, representatives: np.ndarray, n_scenar
     """Assign each grid point to its nearest representative by worst-case gap.
 
     Ties go to the lower controller index; a representative serves its own grid point
-    when it covers it.
+    unless another one is strictly nearer (with S = 1 its own gap there is 0).
 
     Parameters
     ----------
