@@ -439,7 +439,7 @@ def review(view: BankView) -> tuple[list[Problem], list[str]]:
         if "/gap/computed" in v:
             comp = view.model_computed
             K = G.shape[0]
-            n_bound = int((~np.triu(comp, 1))[np.triu_indices(K, 1)].sum())
+            n_bound = int((~comp)[np.triu_indices(K, 1)].sum())
             low = ~comp & (G < th)
             if low.any():
                 i, j = (int(x) for x in np.argwhere(low)[0])

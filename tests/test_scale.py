@@ -271,6 +271,20 @@ def test_uncertainty_bank_stores_scenarios_and_worst_case_and_flies(tmp_path):
     assert not problems
     s = summary(view)
     assert len(s["worst_case_gap"]) == 16 and len(s["scenarios"]) == 4
+    # the review catches a stored worst case or a pruning mask that contradicts the matrix
+    import dataclasses
+
+    vals = dict(view.values)
+    vals["/reduction/worst_case_gap"] = vals["/reduction/worst_case_gap"] * 0.5
+    assert [p.key for p in review(dataclasses.replace(view, values=vals))[0]] == ["/reduction/worst_case_gap"]
+    vals = dict(view.values)
+    comp = np.array(vals["/gap/computed"])
+    i, j = (int(x) for x in np.argwhere(~comp)[0])
+    G = np.array(vals["/gap/matrix"])
+    G[i, j] = G[j, i] = 0.5 * TH
+    vals["/gap/computed"], vals["/gap/matrix"] = comp, G
+    keys = [p.key for p in review(dataclasses.replace(view, values=vals))[0]]
+    assert "/gap/computed" in keys
     bank = load_bank(res.path)
     assert bank.n_points == 16
     step = MMPC(bank).step(np.array([0.3, -0.2, 0.0, 0.0, 0.0, 0.0]), np.zeros(6))
