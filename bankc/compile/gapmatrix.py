@@ -363,6 +363,10 @@ def compute_gap_matrix(
     computed = np.zeros((K, K), dtype=bool)
     np.fill_diagonal(computed, True)
 
+    def upper_pairs(mask):
+        ii, jj = np.nonzero(np.triu(mask, 1))
+        return list(zip(ii.tolist(), jj.tolist()))
+
     def blocks_of(pairs):
         return [pairs[k:k + BLOCK] for k in range(0, len(pairs), BLOCK)]
 
@@ -381,19 +385,17 @@ def compute_gap_matrix(
     try:
         with runner as run:
             if not prune:
-                solve(run, [(i, j) for i in range(K) for j in range(i + 1, K)], label)
+                solve(run, upper_pairs(np.ones((K, K), dtype=bool)), label)
             else:
                 n_piv = pivots if pivots > 0 else int(np.ceil(np.sqrt(K)))
                 X = models.operating_points if coords is None else coords
                 piv = choose_pivots(X, n_piv)
                 is_piv = np.zeros(K, dtype=bool)
                 is_piv[piv] = True
-                first = [(i, j) for i in range(K) for j in range(i + 1, K) if is_piv[i] or is_piv[j]]
-                solve(run, first, f"{label}, {piv.size} pivots")
+                solve(run, upper_pairs(is_piv[:, None] | is_piv[None, :]), f"{label}, {piv.size} pivots")
                 LB = lower_bounds(mat[piv])
-                need = np.triu(LB < threshold + PRUNE_MARGIN[metric], 1) & ~computed
-                ii, jj = np.nonzero(need)
-                solve(run, list(zip(ii.tolist(), jj.tolist())), f"{label}, unpruned")
+                solve(run, upper_pairs((LB < threshold + PRUNE_MARGIN[metric]) & ~computed),
+                      f"{label}, unpruned")
                 skip = ~computed
                 mat[skip] = LB[skip]
     except (NumericalError, ConfigError):

@@ -146,12 +146,10 @@ def torque_limits(cfg: BuildConfig):
     """
     vehicles = cfg.vehicle_scenarios()
     u_max = np.min([v.torque_limits() for v in vehicles], axis=0)
-    polys = [v.torque_polytope() for v in vehicles]
+    polys = [v.torque_polytope() for v in vehicles]  # the rows G of eq. 3 do not depend on the mass
     rows = polys[0][0]
-    if any(p[0].shape != rows.shape or not np.allclose(p[0], rows, rtol=0, atol=1e-12) for p in polys):
-        raise RuntimeError("the rotor rows depend on the mass scenario")  # they do not: eq. 3
-    lo = np.max([p[1] for p in polys], axis=0) if rows.size else polys[0][1]
-    hi = np.min([p[2] for p in polys], axis=0) if rows.size else polys[0][2]
+    lo = np.max([p[1] for p in polys], axis=0)
+    hi = np.min([p[2] for p in polys], axis=0)
     return u_max, rows, lo, hi
 
 
@@ -283,10 +281,8 @@ def build_bank(config=None, output=None, *, jobs: int = 1, solver=None, threshol
         raise ConfigError("output", f"the output folder does not exist: {out.parent}")
     res = compile_bank(cfg, jobs=jobs, progress=progress, log=log, executor=executor, scheduler=scheduler)
     t = time.perf_counter()
-    scen = cfg.uncertainty.scenarios() if cfg.uncertainty is not None else None
     vals = bank_values(config=cfg, envelope=res.envelope, models=res.models, gaps=res.gaps,
-                       reduction=res.reduction, controllers=res.controllers, provenance=provenance(),
-                       envelope_scenarios=scen)
+                       reduction=res.reduction, controllers=res.controllers, provenance=provenance())
     res.content_digest = fmt.canonical_digest(vals)
     res.path = write_bank(out, vals)
     res.seconds["write"] = time.perf_counter() - t

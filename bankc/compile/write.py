@@ -83,8 +83,7 @@ def remove_stale_temp_files(target) -> list[Path]:
     return removed
 
 
-def bank_values(*, config, envelope, models, gaps, reduction, controllers, provenance,
-                envelope_scenarios=None) -> dict:
+def bank_values(*, config, envelope, models, gaps, reduction, controllers, provenance) -> dict:
     """Map every layout path to its value (the writer's side of the contract).
 
     Parameters
@@ -95,8 +94,6 @@ def bank_values(*, config, envelope, models, gaps, reduction, controllers, prove
     gaps : GapMatrix
     reduction : Reduction
     controllers : Controllers
-    envelope_scenarios : ndarray, shape (S, 2), optional
-        [inertia scale, mass scale] of each scenario (written when S > 1).
     provenance : dict
         ``bankc_version``, ``numpy_version``, ``h5py_version``, ``hdf5_version``, ``created_utc``.
     """
@@ -140,7 +137,7 @@ def bank_values(*, config, envelope, models, gaps, reduction, controllers, prove
         "/switching/hysteresis": float(np.deg2rad(config.switching.hysteresis_deg)),
     }
     if reduction.n_scenarios > 1:
-        vals["/envelope/scenarios"] = envelope_scenarios
+        vals["/envelope/scenarios"] = config.uncertainty.scenarios()
         vals["/reduction/representative_models"] = reduction.representatives
         vals["/reduction/worst_case_gap"] = reduction.worst_case_gap
     if gaps.computed is not None:

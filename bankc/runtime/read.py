@@ -328,7 +328,7 @@ class Bank:
                 got = getattr(self, name)[c]
                 scale = max(1.0, float(np.abs(want).max()))
                 rtol = 1e-7 if name != "K0" else max(1e-7, 64.0 * kappa * np.finfo(float).eps)
-                if not np.allclose(got, want, rtol=rtol, atol=rtol * 1e-2 * scale):
+                if not np.allclose(got, want, rtol=rtol, atol=1e-2 * rtol * scale):  # 1e-9 scale at 1e-7
                     err = float(np.abs(got - want).max())
                     self._bad(name, f"{name} of controller {c} is not the condensation of A, B, Q, R, P "
                               f"(largest difference {err:.3g})")
