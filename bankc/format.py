@@ -28,6 +28,7 @@ Integrity
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from dataclasses import dataclass
@@ -209,6 +210,40 @@ BY_FIELD = {it.field: it for it in LAYOUT if it.field}
 #: Attribute names of the per-controller arrays (leading dimension Mr, under /controllers).
 CONTROLLER_FIELDS = tuple(it.field for it in LAYOUT
                           if it.path.startswith("/controllers/") and it.shape[:1] == ("Mr",))
+
+
+_FIELD_TYPES = {"f8": np.ndarray, "i8": np.ndarray, "bool": np.ndarray, "str": str}
+_SCALAR_TYPES = {"f8": float, "i8": int, "bool": bool, "str": str}
+
+
+def field_specs(items, defaults: dict | None = None) -> list[tuple]:
+    """``dataclasses.make_dataclass`` field specs of layout ``items`` (those with a field).
+
+    The dataclasses that hold layout elements (the compiler's ``Controllers``, the runtime's
+    ``Bank``) take their fields from here, so their attribute lists are the layout's.
+
+    Parameters
+    ----------
+    items : iterable of Item
+    defaults : dict, optional
+        Field name -> default; those fields come last (dataclass order), the others are
+        required, in layout order.
+
+    Returns
+    -------
+    list of (name, type) or (name, type, dataclasses.Field)
+    """
+    defaults = defaults or {}
+    required, optional = [], []
+    for it in items:
+        if not it.field:
+            continue
+        kind = (_SCALAR_TYPES if it.shape == () else _FIELD_TYPES)[it.kind]
+        if it.field in defaults:
+            optional.append((it.field, kind, dataclasses.field(default=defaults[it.field])))
+        else:
+            required.append((it.field, kind))
+    return required + optional
 
 
 def split_path(path: str) -> tuple[str, str | None]:

@@ -15,20 +15,21 @@ i = 0..N-1:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import make_dataclass
 
 import numpy as np
 
 from bankc.errors import BankcValueError, NumericalError
-from bankc.format import NU, NX
+from bankc.format import LAYOUT, NU, NX, field_specs
 from bankc.mpc import closed_loop_health, condense_lti, first_move_gain, time_constant
 
 __all__ = ["Controllers", "condense", "terminal_weight", "slowdown_mask"]
 
 
-@dataclass(frozen=True)
-class Controllers:
-    """The condensed MPC of every representative (shapes: Mr controllers, horizon N).
+_CONTROLLERS_DOC = """The condensed MPC of every representative (shapes: Mr controllers, horizon N).
+
+    Its fields are the ``/controllers`` items of :data:`bankc.format.LAYOUT` the compiler
+    computes (``input_limits`` is the writer's, from the vehicle's rule).
 
     Attributes
     ----------
@@ -49,31 +50,18 @@ class Controllers:
     health_own_time_constant : (Mr,) s
     """
 
-    A: np.ndarray
-    B: np.ndarray
-    Q: np.ndarray
-    R: np.ndarray
-    P: np.ndarray
-    Phi: np.ndarray
-    Gamma: np.ndarray
-    H: np.ndarray
-    F: np.ndarray
-    K0: np.ndarray
-    u_min: np.ndarray
-    u_max: np.ndarray
-    input_rows: np.ndarray
-    input_min: np.ndarray
-    input_max: np.ndarray
-    state_rows: np.ndarray
-    state_min: np.ndarray
-    state_max: np.ndarray
-    horizon: int
-    health_spectral_radius: np.ndarray
-    health_time_constant: np.ndarray
-    health_own_time_constant: np.ndarray
 
-    def __len__(self) -> int:
-        return self.A.shape[0]
+def _n_controllers(self) -> int:
+    """Mr."""
+    return self.A.shape[0]
+
+
+#: The fields are the ``/controllers`` items of the layout (one list, in bankc.format).
+Controllers = make_dataclass(
+    "Controllers",
+    field_specs(it for it in LAYOUT if it.path.startswith("/controllers") and it.field != "input_limits"),
+    frozen=True,
+    namespace={"__doc__": _CONTROLLERS_DOC, "__module__": __name__, "__len__": _n_controllers})
 
 
 def terminal_weight(A, B, Q, R, P) -> np.ndarray:

@@ -10,13 +10,14 @@ inside what the vehicle's rotors can deliver at hover thrust, and every size lie
 the caps of :mod:`bankc.runtime.checks`, so :class:`bankc.runtime.MMPC` builds quickly.
 
 The attribute list is :data:`bankc.format.BY_FIELD`: the layout items that carry a field
-name (a test pins the correspondence).
+name, taken from the layout itself (:func:`bankc.format.field_specs`), plus where the Bank
+came from.
 """
 
 from __future__ import annotations
 
 import types
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, make_dataclass
 
 import numpy as np
 
@@ -48,8 +49,13 @@ def _ro(a, dtype) -> np.ndarray:
     return out
 
 
+#: The fields of every layout item that carries one (``bankc.format.BY_FIELD``), in layout
+#: order, optional items (absent from older formats) last with their defaults.
+_LayoutFields = make_dataclass("_LayoutFields", fmt.field_specs(fmt.LAYOUT, _DEFAULTS), frozen=True, eq=False)
+
+
 @dataclass(frozen=True, eq=False)
-class Bank:
+class Bank(_LayoutFields):
     """A controller bank as read-only arrays (build with :func:`bankc.runtime.load_bank`,
     :meth:`from_values` or the constructor; all validate).
 
@@ -121,51 +127,6 @@ class Bank:
         HDF5 paths the file holds that the layout does not define.
     """
 
-    operating_points: np.ndarray
-    envelope_kind: str
-    roll_values: np.ndarray
-    pitch_values: np.ndarray
-    roll_periodic: bool
-    sample_time: float
-    model_A: np.ndarray
-    model_B: np.ndarray
-    representatives: np.ndarray
-    assignment: np.ndarray
-    horizon: int
-    A: np.ndarray
-    B: np.ndarray
-    Q: np.ndarray
-    R: np.ndarray
-    P: np.ndarray
-    Phi: np.ndarray
-    Gamma: np.ndarray
-    H: np.ndarray
-    F: np.ndarray
-    K0: np.ndarray
-    u_min: np.ndarray
-    u_max: np.ndarray
-    input_rows: np.ndarray
-    input_min: np.ndarray
-    input_max: np.ndarray
-    state_rows: np.ndarray
-    state_min: np.ndarray
-    state_max: np.ndarray
-    health_spectral_radius: np.ndarray
-    health_time_constant: np.ndarray
-    health_own_time_constant: np.ndarray
-    mass: float
-    inertia: np.ndarray
-    arm_length: float
-    k_thrust: float
-    k_torque: float
-    rotor_speed_min: float
-    rotor_speed_max: float
-    lam: float
-    mode: str
-    hysteresis: float
-    input_limits: str = "fixed"
-    scenarios: np.ndarray | None = None
-    representative_models: np.ndarray | None = None
     file: str = MEMORY
     format_version: str = fmt.FORMAT_VERSION
     content_digest: str | None = None

@@ -24,6 +24,11 @@ DEFAULT_OUT = Path(__file__).resolve().parent / "html"
 #: 765, open); the fields themselves render with their types. Any other warning stays.
 KNOWN_PDOC_BUG = (r"Error parsing type annotation ForwardRef\('\w+(\.\w+)?'\) "
                   r"for bankc\.runtime(\.controller)?\.StepResult\.__init__\.")
+#: The fields of ``Controllers`` and ``Bank`` are made from ``bankc.format.LAYOUT``
+#: (``dataclasses.make_dataclass``), so no source line declares them and pdoc says it
+#: assumes the current file; they render with their types, and the class docstrings
+#: describe them.
+LAYOUT_FIELDS = r"Cannot determine where bankc(\.\w+)*\.(Controllers|Bank)\.\w+ is taken from"
 
 
 def public_modules() -> list[str]:
@@ -46,6 +51,7 @@ def build(out: Path = DEFAULT_OUT) -> Path:
     """
     out = Path(out)
     warnings.filterwarnings("ignore", message=KNOWN_PDOC_BUG, category=UserWarning)
+    warnings.filterwarnings("ignore", message=LAYOUT_FIELDS, category=UserWarning)
     render.configure(docformat="numpy", footer_text=f"bankc {bankc.__version__}")
     modules = {name: doc.Module.from_name(name) for name in public_modules()}
     for module in modules.values():
