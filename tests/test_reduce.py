@@ -68,3 +68,34 @@ def test_assign_nearest_coverage_radius():
     np.testing.assert_array_equal(a, [0, 0, 1])
     np.testing.assert_allclose(r, [0.1, 0.0])
     np.testing.assert_allclose(w, [0.0, 0.1, 0.0])
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_dominated_scenario_models_do_not_change_the_minimum_total_cost(seed):
+    """Stage 2 of the exact method runs on the undominated scenario models of each point;
+    a brute force over every cover of the minimum count, on all K = M S candidates, finds
+    the same least total cost (the pruning is exact, not a heuristic)."""
+    from bankc.compile.reduce import _min_cover, _min_total_cost, _undominated
+
+    rng = np.random.default_rng(100 + seed)
+    M, S = 7, 3
+    K = M * S
+    cover = rng.random((M, K)) < 0.3
+    cover[np.arange(M), np.arange(M) * S] = True  # every point can serve itself
+    cost = np.repeat(rng.random((M, M)), S, axis=1)  # a candidate's cost is its point's
+    if seed % 2:  # and one where scenario models differ in cost too
+        cost = cost + 0.1 * rng.random((M, K))
+    pinned = np.zeros(0, dtype=np.int64)
+    first, lower = _min_cover(cover, cost, pinned)
+    k = first.size
+
+    def total(reps):
+        sub = cover[:, reps]
+        return sum(cost[i, reps][sub[i]].min() for i in range(M))
+
+    best = min(total(list(c)) for c in itertools.combinations(range(K), k) if cover[:, list(c)].any(axis=1).all())
+    keep = _undominated(cover, cost, pinned, S)
+    assert keep.size < K
+    picked = keep[_min_total_cost(cover[:, keep], cost[:, keep], pinned, k)]
+    assert picked.size == k and cover[:, picked].any(axis=1).all()
+    assert total(picked) == pytest.approx(best, abs=1e-7)

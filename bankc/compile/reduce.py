@@ -172,8 +172,10 @@ def assign_nearest(gap_matrix: np.ndarray, representatives: np.ndarray, n_scenar
 
 
 #: The total-gap tie-break MILP of the exact method runs when the eligible (point,
-#: model) pairs are at most this many; measured on this 2-core machine: 640 pairs
-#: (100 models) 1-5 s, 11,248 pairs (400 models) 60-140 s.
+#: model) pairs of the undominated candidates are at most this many; measured on this
+#: 2-core machine: 640 pairs (100 models) 1-5 s, 11,248 pairs (400 models) 60-140 s;
+#: 3,840 pairs over all 600 models of examples/robust.toml > 15 min, its 640 undominated
+#: pairs (100 models) 3 s.
 EXACT_TIE_BREAK_MAX_PAIRS = 5000
 
 
@@ -223,14 +225,15 @@ def _min_cover(cover: np.ndarray, cost: np.ndarray, pinned: np.ndarray,
 
 
 def _exact(cover: np.ndarray, cost: np.ndarray, pinned: np.ndarray,
-           time_limit: float = 0.0) -> tuple[np.ndarray, bool, int]:
+           time_limit: float = 0.0, n_scenarios: int = 1) -> tuple[np.ndarray, bool, int]:
     """The fewest representatives, then (when small enough) the smallest total cost.
 
-    Stage 1, :func:`_min_cover`, proves the minimum count k. Stage 2 (when the eligible
-    pairs number at most :data:`EXACT_TIE_BREAK_MAX_PAIRS`) minimizes the total gap of
-    the assignment over covers of k representatives; given integral y the assignment
-    polytope is integral, so x stays continuous. Rows i are grid points, columns j
-    candidate models (W is M x K).
+    Stage 1, :func:`_min_cover`, proves the minimum count k. Stage 2,
+    :func:`_min_total_cost` (when the eligible pairs of the undominated candidates number
+    at most :data:`EXACT_TIE_BREAK_MAX_PAIRS`), minimizes the total cost of the assignment
+    over covers of k representatives; given integral y the assignment polytope is
+    integral, so x stays continuous. Rows i are grid points, columns j candidate models
+    (W is M x K, S scenario models per point).
 
     Returns
     -------
@@ -240,15 +243,56 @@ def _exact(cover: np.ndarray, cost: np.ndarray, pinned: np.ndarray,
     lower_bound : int
         Proven lower bound on the count (the count itself unless stage 1 hit its time limit).
     """
+    first, lower = _min_cover(cover, cost, pinned, time_limit)
+    if lower < first.size:
+        return first, False, lower
+    # stage 2 on the undominated candidates (with them it is the same problem, far smaller)
+    keep = _undominated(cover, cost, pinned, n_scenarios)
+    picked = _min_total_cost(cover[:, keep], cost[:, keep], np.searchsorted(keep, pinned), first.size)
+    if picked is None:
+        return first, False, lower
+    return keep[picked], True, lower
+
+
+def _undominated(cover: np.ndarray, cost: np.ndarray, pinned: np.ndarray, n_scenarios: int) -> np.ndarray:
+    """Candidates (sorted) that no other scenario model of the same grid point dominates.
+
+    Model j is dominated by j2 of the same point when j2 may serve every point j may, at a
+    cost no larger on each of them (equal sets and costs: the lower index stays). A cover of
+    minimum count never holds both (dropping j would leave a smaller cover), so replacing j by
+    j2 keeps it a minimum cover and does not raise its total cost: stage 2 loses nothing by
+    leaving j out. Without scenarios (S = 1) every candidate stays. Pinned ones always stay.
+    """
+    M, K = cover.shape
+    S = int(n_scenarios)
+    keep = cover.any(axis=0)
+    keep[pinned] = True
+    for j in range(K):
+        if not keep[j] or j in pinned:
+            continue
+        rows = cover[:, j]
+        for j2 in range(j - j % S, j - j % S + S):
+            if j2 == j or not keep[j2] or not cover[rows, j2].all():
+                continue
+            if (cost[rows, j2] <= cost[rows, j]).all() and (
+                    j2 < j or cover[:, j2].sum() > rows.sum() or (cost[rows, j2] < cost[rows, j]).any()):
+                keep[j] = False
+                break
+    return np.flatnonzero(keep)
+
+
+def _min_total_cost(cover: np.ndarray, cost: np.ndarray, pinned: np.ndarray, count: int):
+    """Stage 2 of :func:`_exact`: among covers of ``count`` candidates, the one of least total
+    assignment cost (ties: lower indices). None when the eligible (point, candidate) pairs
+    exceed :data:`EXACT_TIE_BREAK_MAX_PAIRS`."""
     from scipy.optimize import Bounds, LinearConstraint, milp
     from scipy.sparse import coo_matrix, csr_matrix, hstack
 
-    first, lower = _min_cover(cover, cost, pinned, time_limit)
     M, K = cover.shape
     ii, jj = np.nonzero(cover)  # allowed assignments x_ij
     E = ii.size
-    if E > EXACT_TIE_BREAK_MAX_PAIRS or lower < first.size:
-        return first, False, lower
+    if E > EXACT_TIE_BREAK_MAX_PAIRS:
+        return None
     c = np.concatenate([np.zeros(K), cost[ii, jj] + 1e-9 * jj])  # tiny index tie-break
     lb = np.zeros(K + E)
     lb[pinned] = 1.0
@@ -259,7 +303,7 @@ def _exact(cover: np.ndarray, cost: np.ndarray, pinned: np.ndarray,
                      coo_matrix((np.ones(E), (np.arange(E), np.arange(E))), shape=(E, E))])
     # exactly the minimum count
     A_count = hstack([csr_matrix(np.ones((1, K))), csr_matrix((1, E))])
-    k = float(first.size)
+    k = float(count)
     res = milp(
         c=c,
         constraints=[LinearConstraint(A_assign, lb=1.0, ub=1.0), LinearConstraint(A_link, lb=-np.inf, ub=0.0),
@@ -273,7 +317,7 @@ def _exact(cover: np.ndarray, cost: np.ndarray, pinned: np.ndarray,
     y = np.round(res.x[:K]).astype(bool)
     if not cover[:, y].any(axis=1).all():
         raise NumericalError("reduction: the minimum-total-cost MILP returned a non-cover")
-    return np.flatnonzero(y), True, lower
+    return np.flatnonzero(y)
 
 
 def _greedy(cover: np.ndarray, cost: np.ndarray, pinned: np.ndarray) -> np.ndarray:
@@ -355,7 +399,7 @@ def reduce_bank(gap_matrix: np.ndarray, threshold: float, method: str = "exact",
     cover = _edges(W, threshold, S, points_deg, Dm, max_distance, allowed)
     pins = own_model[np.asarray(pinned, dtype=np.int64)] if len(pinned) else np.zeros(0, np.int64)
     reps, tie_break, lower = _choose(method, cover, W if Dm is None else Dm, own_model, pins,
-                                     time_limit)
+                                     time_limit, S)
     assignment, radius, worst = assign_nearest(D, reps, S, distance=distance, allowed=cover)
     used = np.isin(np.arange(reps.size), assignment)
     if not used.all():  # greedy / sequential can keep a model every point finds a nearer one than
@@ -365,12 +409,12 @@ def reduce_bank(gap_matrix: np.ndarray, threshold: float, method: str = "exact",
                      lower if lower is not None else reps.size)
 
 
-def _choose(method: str, cover, cost, own_model, pins, time_limit: float):
+def _choose(method: str, cover, cost, own_model, pins, time_limit: float, n_scenarios: int = 1):
     """(representatives sorted, tie_break, lower bound or None) of one reduction method."""
     tie_break = False
     lower = None
     if method == "exact":
-        reps, tie_break, lower = _exact(cover, cost, pins, time_limit)
+        reps, tie_break, lower = _exact(cover, cost, pins, time_limit, n_scenarios)
     elif method == "greedy":
         reps = _greedy(cover, cost, pins)
     elif method == "sequential":
