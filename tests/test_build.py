@@ -15,7 +15,7 @@ from bankc.compile import write as write_mod
 from bankc.compile.config import default_config_text
 from bankc.compile.pipeline import build_bank
 
-from conftest import read_bank_h5 as _read_all
+from helpers.h5 import read_bank_h5 as _read_all
 
 SMALL = default_config_text().replace("roll_count = 10", "roll_count = 4").replace(
     "pitch_count = 10", "pitch_count = 3").replace('solver = "sdp"', 'solver = "hamiltonian"')

@@ -300,7 +300,7 @@ def test_bank_with_a_broken_stored_config_exits_2(bank, tmp_path):
     """A consistent bank (fresh digest) whose stored config no longer parses."""
     from bankc.compile.write import write_bank
 
-    from conftest import read_bank_h5
+    from helpers.h5 import read_bank_h5
 
     vals, _ = read_bank_h5(bank)
     vals["/provenance/config_toml"] = SMALL.replace("mass = 0.65", "mass = -0.65")

@@ -19,7 +19,7 @@ from stress import export_equality as eq
 from bankc.errors import BankcTypeError, ShapeError, Status
 from bankc.runtime import MMPC, Bank, StepResult, load_bank
 
-from test_runtime_banks import bank_values
+from helpers.banks import bank_values
 
 pytestmark = pytest.mark.slow
 

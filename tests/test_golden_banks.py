@@ -14,7 +14,8 @@ import pytest
 from bankc.compile.config import default_config_text, load_config
 from bankc.compile.pipeline import build_bank
 
-from conftest import TOL, read_bank_h5
+from conftest import TOL
+from helpers.h5 import read_bank_h5
 
 ROOT = Path(__file__).resolve().parents[1]
 NAMES = ("paper", "tuned", "tuned-odd", "flight")

@@ -371,7 +371,7 @@ def test_leftover_temp_files_go_only_when_no_writer_is_alive(tmp_path):
 
     from bankc.compile.write import STALE_AGE, remove_stale_temp_files, write_bank
 
-    from test_runtime_banks import bank_values
+    from helpers.banks import bank_values
 
     target = tmp_path / "bank.h5"
     names = (".bank.h5.dead1.tmp", ".bank.h5.dead2.tmp", ".bank.h5.young.tmp", ".other.h5.dead.tmp",

@@ -11,7 +11,7 @@ from stress import bank_resources as br
 
 from bankc.runtime import hdf5
 
-from test_runtime_banks import bank_values
+from helpers.banks import bank_values
 
 CASES = {c.name: c for c in br.CASES}
 SUITE = {  # case -> the key load_bank must name ("" for the whole file)

@@ -21,7 +21,7 @@ from bankc.errors import BankFormatError
 from bankc.runtime import MMPC, Bank, Status
 from bankc.runtime.checks import MAX_HESSIAN, MIN_GRID_SPACING
 
-from test_runtime_banks import bank_values
+from helpers.banks import bank_values
 
 STEPS = 200
 

@@ -14,7 +14,7 @@ import bankc.runtime
 from bankc.compile.write import write_bank
 from bankc.runtime import LMPC, MMPC, Status, StepResult, hover_controller
 
-from test_runtime_banks import bank_values, make_bank
+from helpers.banks import bank_values, make_bank
 
 PUBLIC = {
     "bankc.runtime": ["Bank", "BankVersionWarning", "CLARABEL_STATUS", "DAQP_STATUS", "LMPC", "MMPC",

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -13,7 +12,8 @@ from hypothesis import strategies as st
 from bankc.errors import BankcTypeError, ShapeError
 from bankc.runtime import CLARABEL_STATUS, DAQP_STATUS, MMPC, Status, load_bank
 
-from test_runtime_banks import N, make_bank
+from helpers.banks import N, make_bank
+from helpers.solvers import FlakyClarabel, FlakyDaqp
 
 BANK = make_bank()
 REF = np.array([0.05, 0.02, 0.0])
@@ -22,51 +22,6 @@ REF = np.array([0.05, 0.02, 0.0])
 def x_at(k):
     """A slow trajectory inside one cell (no switching), torques partly saturated."""
     return np.array([0.02 * math.sin(0.1 * k), 0.03, 0.0, 0.3 * math.cos(0.2 * k), 0.05, -0.02])
-
-
-class FlakyDaqp:
-    """Delegates to the real daqp.Model; the next solves report the given exit flags, and each
-    injected failure also wrecks the real workspace (an indefinite H), so a runtime that did not
-    start the next solve from a clean workspace would go on failing or solve the wrong QP."""
-
-    def __init__(self, real, flags):
-        self.real, self.flags = real, list(flags)
-
-    def setup(self, *a, **kw):
-        return self.real.setup(*a, **kw)
-
-    def update(self, **kw):
-        return self.real.update(**kw)
-
-    @property
-    def settings(self):
-        return self.real.settings
-
-    @settings.setter
-    def settings(self, value):
-        self.real.settings = value
-
-    def solve(self):
-        x, fval, flag, info = self.real.solve()
-        if self.flags:
-            flag = self.flags.pop(0)
-            self.real.update(H=-np.eye(x.size))
-            x = np.full_like(x, np.nan)
-        return x, fval, flag, info
-
-
-class FlakyClarabel:
-    def __init__(self, real, names):
-        self.real, self.names = real, list(names)
-
-    def update(self, **kw):
-        return self.real.update(**kw)
-
-    def solve(self):
-        sol = self.real.solve()
-        if self.names:
-            return SimpleNamespace(status=self.names.pop(0), x=[math.nan] * 15, iterations=7)
-        return sol
 
 
 def inject(ctl, codes):

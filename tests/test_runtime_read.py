@@ -23,8 +23,8 @@ from bankc.errors import (
 )
 from bankc.runtime import MMPC, Bank, BankVersionWarning, Status, load_bank
 
-from conftest import read_bank_h5
-from test_runtime_banks import bank_values
+from helpers.banks import bank_values
+from helpers.h5 import read_bank_h5
 
 SMALL = default_config_text().replace("roll_count = 10", "roll_count = 4").replace(
     "pitch_count = 10", "pitch_count = 3").replace('solver = "sdp"', 'solver = "hamiltonian"')

@@ -13,7 +13,7 @@ from bankc.errors import BankFormatError
 from bankc.runtime import MMPC, Bank, Status, hover_controller
 from bankc.runtime.selector import Selector, wrap_angle
 
-from test_runtime_banks import bank_values, make_bank
+from helpers.banks import bank_values, make_bank
 
 angles = st.floats(-math.pi, math.pi)
 pitches = st.floats(-1.5, 1.5)

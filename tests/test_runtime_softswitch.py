@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from bankc.runtime import MMPC, alpha_schedule
 from bankc.runtime.softswitch import SoftSwitch
 
-from test_runtime_banks import make_bank
+from helpers.banks import make_bank
 
 lams = st.floats(0.0, 1.0)
 horizons = st.integers(1, 12)

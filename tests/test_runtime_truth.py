@@ -15,7 +15,7 @@ import pytest
 
 from bankc.runtime import MMPC, Status
 
-from test_runtime_banks import MIXER_VEHICLE, N, make_bank, mixer_matrix
+from helpers.banks import MIXER_VEHICLE, N, make_bank, mixer_matrix
 
 TOL_U = 1e-6  # N m, acceptance 1
 CLARABEL_OPTS = dict(tol_gap_abs=1e-13, tol_gap_rel=1e-13, tol_feas=1e-13, tol_ktratio=1e-12,

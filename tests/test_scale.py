@@ -103,7 +103,7 @@ def test_pruned_build_keeps_the_representatives_and_assignment(full_and_pruned_1
 
 def test_pruning_the_paper_banks_sdp_matrix_keeps_its_reduction():
     """The committed paper bank (SDP nu-gaps): pruned through its own pivot rows, same bank."""
-    from conftest import read_bank_h5
+    from helpers.h5 import read_bank_h5
 
     vals, _ = read_bank_h5(REPO / "banks" / "paper.h5")
     D = vals["/gap/matrix"]

@@ -20,7 +20,7 @@ from bankc.compile.sign import generate_key, sign_bank
 from bankc.errors import BankCorruptError, BankcValueError, BankSignatureError
 from bankc.runtime import load_bank
 
-from conftest import read_bank_h5
+from helpers.h5 import read_bank_h5
 
 ROOT_BANK = Path(__file__).resolve().parents[1] / "banks" / "tuned.h5"
 runner = CliRunner()

@@ -31,8 +31,8 @@ from bankc.compile.write import (
 from bankc.errors import BankcError, BankWriteError, ConfigError
 from bankc.runtime import load_bank
 
-from conftest import read_bank_h5
-from test_runtime_banks import bank_values
+from helpers.banks import bank_values
+from helpers.h5 import read_bank_h5
 
 ROOT_ONLY = pytest.mark.skipif(os.geteuid() != 0, reason="needs root (mknod, mount)")
 
@@ -324,7 +324,7 @@ WRITE_UNDER_LIMIT = r"""
 import resource, sys
 from bankc.compile.write import write_bank
 from bankc.errors import BankWriteError
-from test_runtime_banks import bank_values
+from helpers.banks import bank_values
 vals = bank_values()
 resource.setrlimit(resource.RLIMIT_FSIZE, (int(sys.argv[2]), int(sys.argv[2])))
 try:

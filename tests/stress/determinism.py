@@ -5,7 +5,7 @@ PYTHONHASHSEED, TZ and --jobs, gives the same content digest (root attribute
 The build time and library versions (``/provenance@created_utc`` and the ``*_version``
 attributes) are outside the digest by the format's definition (``digest=False`` in
 ``bankc.format.LAYOUT``), so the files' bytes may differ while the digests agree; the script
-reports both, and also re-hashes every file with plain h5py (``conftest.read_bank_h5``).
+reports both, and also re-hashes every file with plain h5py (``helpers.h5.read_bank_h5``).
 
     python -m tests.stress.determinism                      # the embedded paper config
     python -m tests.stress.determinism --config examples/tuned.toml --runs 4
@@ -49,7 +49,7 @@ def describe(path: Path) -> dict:
     from bankc import format as fmt
 
     sys.path.insert(0, str(ROOT / "tests"))
-    from conftest import read_bank_h5
+    from helpers.h5 import read_bank_h5
 
     vals, root = read_bank_h5(path)
     items = [p.decode() if isinstance(p, bytes) else str(p) for p in root[fmt.ATTR_DIGEST_ITEMS]]

@@ -9,7 +9,7 @@ segments of the hostile inputs of
 reference jumps, ties, denormals, rates in x_ref), and DAQP failures injected at random
 steps into both, one code or a burst (every failing exit flag of
 :data:`bankc.runtime.DAQP_STATUS` and an unknown one; Python through
-``tests/test_runtime_faults.py``'s FlakyDaqp, C through its fault hook, both wrecking the
+``tests/helpers/solvers.py``'s FlakyDaqp, C through its fault hook, both wrecking the
 real workspace). Each bank runs under its own switching settings and under variations
 (mode "weights", hysteresis, another lambda), which the C library takes at init.
 

@@ -2,7 +2,7 @@
 nonlinear plant (``bankc.sim``), for both QP backends.
 
 A 40 deg roll / -25 deg pitch step on the committed bank; at step ``k`` the backend reports
-one failure code (through ``tests/test_runtime_faults.py``'s wrappers of the real solvers,
+one failure code (through ``tests/helpers/solvers.py``'s wrappers of the real solvers,
 which also wreck the real workspace). A twin controller, never faulted, is fed the same
 states. Checked: the faulted step falls back (``FALLBACK_PLAN``: the shifted plan; with
 ``--burst`` failures in a row, ``FALLBACK_GAIN`` after N - 1 steps), and the next step solves
@@ -32,7 +32,7 @@ from bankc.sim.vehicle import Vehicle
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests"))
-from test_runtime_faults import FlakyClarabel, FlakyDaqp  # noqa: E402
+from helpers.solvers import FlakyClarabel, FlakyDaqp  # noqa: E402
 
 #: Failure codes per backend: every code its table maps to a fallback, and one it does not know.
 FAILURES = {
