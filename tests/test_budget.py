@@ -5,7 +5,6 @@ bench stay under. The timed run of the hostile configs: ``python -m tests.stress
 from __future__ import annotations
 
 import json
-import re
 from pathlib import Path
 
 import pytest
@@ -26,19 +25,28 @@ from bankc.compile.parse_limits import (
 )
 from bankc.errors import ConfigError
 
+from helpers.configs import default_config, dump_toml, with_overrides
+
 ROOT = Path(__file__).resolve().parents[1]
-PAPER = default_config_text()
+PAPER = default_config_text()  # the text of the parse-level tests (nesting, size, digits)
+PAPER_CONFIG = default_config()
 GIB = 2**30
 
 
-def grid(n_roll, n_pitch, text=PAPER):
-    return text.replace("roll_count = 10", f"roll_count = {n_roll}").replace(
-        "pitch_count = 10", f"pitch_count = {n_pitch}")
+def grid(n_roll, n_pitch, overrides=None):
+    """The paper config on an n_roll x n_pitch grid (TOML text), other dotted keys changed too."""
+    return dump_toml(grid_config(n_roll, n_pitch, overrides))
 
 
-def with_uncertainty(text=PAPER, **counts):
-    body = "".join(f"{k} = {v}\n" for k, v in counts.items())
-    return text + "\n[uncertainty]\ninertia_scale = [0.8, 1.2]\nmass_scale = [0.9, 1.1]\n" + body
+def grid_config(n_roll, n_pitch, overrides=None):
+    return with_overrides(PAPER_CONFIG, {"envelope.roll_count": n_roll, "envelope.pitch_count": n_pitch,
+                                         **(overrides or {})})
+
+
+def with_uncertainty(cfg=PAPER_CONFIG, **counts):
+    """TOML text of ``cfg`` with inertia and mass scenarios, ``counts`` their counts."""
+    return dump_toml(with_overrides(cfg, {
+        "uncertainty": {"inertia_scale": [0.8, 1.2], "mass_scale": [0.9, 1.1], **counts}}))
 
 
 # --- the caps admit what the repository builds ------------------------------------------------------
@@ -57,13 +65,13 @@ def test_the_2500_model_scaling_bench_is_under_the_caps():
 # --- the estimate ----------------------------------------------------------------------------------
 
 def test_counts_follow_the_closed_forms():
-    est = estimate_work(parse_config(with_uncertainty(grid(7, 3), inertia_count=2, mass_count=3)))
+    est = estimate_work(parse_config(with_uncertainty(grid_config(7, 3), inertia_count=2, mass_count=3)))
     M, S = 21, 6
     K = M * S
     assert (est.points, est.scenarios, est.models) == (M, S, K)
     assert est.pairs == K * (K - 1) // 2 and est.gap_matrix_bytes == 8 * K * K
-    listed = estimate_work(parse_config(re.sub(r"roll_deg.*\nroll_count.*\npitch_deg.*\npitch_count.*\n",
-                                               "points_deg = [[0.0, 0.0], [10.0, 5.0], [20.0, -5.0]]\n", PAPER)))
+    listed = estimate_work(parse_config(dump_toml(with_overrides(PAPER_CONFIG, {
+        "envelope": {"points_deg": [[0.0, 0.0], [10.0, 5.0], [20.0, -5.0]]}}))))
     assert listed.models == 3 and listed.pairs == 3
 
 
@@ -81,7 +89,7 @@ def test_the_estimate_matches_a_real_build(tmp_path):
     (numpy's own nbytes), and the controller bound M' <= M."""
     from bankc.compile.pipeline import build_bank
 
-    text = grid(3, 3).replace('solver = "sdp"', 'solver = "hamiltonian"').replace("horizon = 5", "horizon = 7")
+    text = grid(3, 3, {"gap.solver": "hamiltonian", "mpc.horizon": 7})
     res = build_bank(text, tmp_path / "b.h5", progress=False)
     est = estimate_work(res.config)
     assert est.gap_matrix_bytes == res.gaps.matrix.nbytes
@@ -117,8 +125,8 @@ def test_the_measured_rates_are_the_ones_recorded():
 
 @pytest.mark.parametrize("text, fields, phrase", [
     (grid(10_000, 10_000), ["envelope.roll_count", "envelope.pitch_count"], "memory"),
-    (grid(20, 20).replace("horizon = 5", "horizon = 200"), ["mpc.horizon"], "condensed QPs"),
-    (grid(50, 50).replace('metric = "nugap"', 'metric = "gap"'), ["gap.metric", "gap.solver"], "CPU-hours"),
+    (grid(20, 20, {"mpc.horizon": 200}), ["mpc.horizon"], "condensed QPs"),
+    (grid(50, 50, {"gap.metric": "gap"}), ["gap.metric", "gap.solver"], "CPU-hours"),
     (with_uncertainty(inertia_count=1000), ["uncertainty.inertia_count"], "GiB"),
 ])
 def test_work_beyond_a_cap_is_refused_naming_the_fields(text, fields, phrase):

@@ -12,13 +12,14 @@ from typer.testing import CliRunner
 from bankc import format as fmt
 from bankc.cli import app
 from bankc.compile import write as write_mod
-from bankc.compile.config import default_config_text
 from bankc.compile.pipeline import build_bank
 
+from helpers.configs import default_config, dump_toml, with_overrides
 from helpers.h5 import read_bank_h5 as _read_all
 
-SMALL = default_config_text().replace("roll_count = 10", "roll_count = 4").replace(
-    "pitch_count = 10", "pitch_count = 3").replace('solver = "sdp"', 'solver = "hamiltonian"')
+SMALL_CONFIG = with_overrides(default_config(), {
+    "envelope.roll_count": 4, "envelope.pitch_count": 3, "gap.solver": "hamiltonian"})
+SMALL = dump_toml(SMALL_CONFIG)
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +64,7 @@ def test_layout_units_checksums_and_digest(small_bank):
 
 
 def test_box_mode_writes_the_one_axis_box_and_the_rotor_rows(tmp_path):
-    res = build_bank(SMALL.replace('torque_limits = "mixer"', 'torque_limits = "box"'),
+    res = build_bank(dump_toml(with_overrides(SMALL_CONFIG, {"vehicle.torque_limits": "box"})),
                      tmp_path / "box.h5", progress=False)
     vals, _ = _read_all(res.path)
     assert vals["/controllers/input_rows"].shape == (4, 3)  # every 1.2 bank: thrust-aware rotor rows

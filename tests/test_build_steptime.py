@@ -12,13 +12,15 @@ from typer.testing import CliRunner
 
 from bankc.cli import app
 from bankc.compile import steptime
-from bankc.compile.config import default_config_text
 from bankc.compile.pipeline import build_bank
 from bankc.errors import ConfigError
 from bankc.runtime import load_bank
 
-TINY = default_config_text().replace("roll_count = 10", "roll_count = 3").replace(
-    "pitch_count = 10", "pitch_count = 2").replace('solver = "sdp"', 'solver = "hamiltonian"')
+from helpers.configs import default_config, dump_toml, with_overrides
+
+TINY_CONFIG = with_overrides(default_config(), {
+    "envelope.roll_count": 3, "envelope.pitch_count": 2, "gap.solver": "hamiltonian"})
+TINY = dump_toml(TINY_CONFIG)
 
 
 def _clock(step_seconds: float):
@@ -61,8 +63,7 @@ def test_the_cli_prints_the_step_time_always_and_the_warning_in_text_and_json(tm
 def test_a_compiled_bank_the_runtime_would_refuse_is_not_written(tmp_path):
     """Two pitch values 1e-5 deg apart (below the runtime's 1e-6 rad grid spacing): the build
     stops after condensing, naming the element, and writes nothing."""
-    cfg = TINY.replace("pitch_deg = [-60.0, 60.0]", "pitch_deg = [0.0, 0.00001]")
-    assert cfg != TINY
+    cfg = dump_toml(with_overrides(TINY_CONFIG, {"envelope.pitch_deg": [0.0, 0.00001]}))
     with pytest.raises(ConfigError, match=r"would not load .*\[/envelope/pitch_values\]"):
         build_bank(cfg, tmp_path / "b.h5", progress=False)
     assert not list(tmp_path.iterdir())

@@ -22,14 +22,15 @@ from typer.testing import CliRunner
 import bankc
 from bankc import format as fmt
 from bankc.cli import app
-from bankc.compile.config import default_config_text
 from bankc.errors import Status
+
+from helpers.configs import default_config, dump_toml, with_overrides
 
 ROOT = Path(__file__).resolve().parents[1]
 COMMANDS = sorted(typer.main.get_command(app).commands)
 # 3 x 2 grid, Hamiltonian solver: 15 pairs, a build of a second or two
-TINY = default_config_text().replace("roll_count = 10", "roll_count = 3").replace(
-    "pitch_count = 10", "pitch_count = 2").replace('solver = "sdp"', 'solver = "hamiltonian"')
+TINY = dump_toml(with_overrides(default_config(), {
+    "envelope.roll_count": 3, "envelope.pitch_count": 2, "gap.solver": "hamiltonian"}))
 
 runner = CliRunner()
 

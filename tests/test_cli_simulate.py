@@ -25,12 +25,13 @@ from bankc.sim import (
     scenario_1,
 )
 
-REPO = Path(__file__).resolve().parent.parent
+from helpers.configs import dump_toml, load_example, with_overrides
+
 # examples/tuned.toml on a 4 x 4 grid over +-60 deg: 16 models, 16 controllers (every grid
 # point its own, so scenario 1 switches often), P = DARE (weights differ per controller)
-SMALL = (REPO / "examples" / "tuned.toml").read_text().replace(
-    "roll_count = 10", "roll_count = 4").replace("pitch_count = 10", "pitch_count = 4").replace(
-    'solver = "sdp"', 'solver = "hamiltonian"')
+SMALL_CONFIG = with_overrides(load_example("tuned"), {
+    "envelope.roll_count": 4, "envelope.pitch_count": 4, "gap.solver": "hamiltonian"})
+SMALL = dump_toml(SMALL_CONFIG)
 # the first two set points of scenario 1 (3 s each) are exactly `--duration 6`
 TWO_SETPOINTS = 6.0
 
@@ -47,9 +48,7 @@ def bank(tmp_path_factory):
 @pytest.fixture(scope="module")
 def hover(tmp_path_factory):
     """The LMPC's one-point bank, built here from the config text (not from the bank)."""
-    text = SMALL.replace("roll_deg = [-60.0, 60.0]\nroll_count = 4\n", "").replace(
-        "pitch_deg = [-60.0, 60.0]\npitch_count = 4\n", "points_deg = [[0.0, 0.0]]\n")
-    assert "points_deg" in text and "roll_count" not in text
+    text = dump_toml(with_overrides(SMALL_CONFIG, {"envelope": {"points_deg": [[0.0, 0.0]]}}))
     path = tmp_path_factory.mktemp("sim") / "hover.h5"
     build_bank(text, path, progress=False)
     return load_bank(path)
@@ -303,7 +302,7 @@ def test_bank_with_a_broken_stored_config_exits_2(bank, tmp_path):
     from helpers.h5 import read_bank_h5
 
     vals, _ = read_bank_h5(bank)
-    vals["/provenance/config_toml"] = SMALL.replace("mass = 0.65", "mass = -0.65")
+    vals["/provenance/config_toml"] = dump_toml(with_overrides(SMALL_CONFIG, {"vehicle.mass": -0.65}))
     broken = write_bank(tmp_path / "broken.h5", vals)
     load_bank(broken)  # the file itself is sound
     line = _one_error_line(_invoke("--bank", broken, "--controllers", "smc"))

@@ -1,7 +1,6 @@
 """bankc inspect / bankc diff: every option through the CLI, checked against the bank read with plain h5py."""
 
 import json
-import re
 import shutil
 import subprocess
 import sys
@@ -16,22 +15,23 @@ from bankc import format as fmt
 from bankc import gap as gapmod
 from bankc import review as rv
 from bankc.cli import app
-from bankc.compile.config import default_config_text
 from bankc.compile.pipeline import build_bank
 from bankc.compile.write import write_bank
 
+from helpers.configs import default_config, dump_toml, with_overrides
+
 # 5 x 4 points over +-30 deg: 20 models, clusters of several points (M' = 6), built in ~1 s
-SMALL = default_config_text().replace("roll_count = 10", "roll_count = 5").replace(
-    "pitch_count = 10", "pitch_count = 4").replace('solver = "sdp"', 'solver = "hamiltonian"').replace(
-    "[-60.0, 60.0]", "[-30.0, 30.0]")
+SMALL_CONFIG = with_overrides(default_config(), {
+    "envelope.roll_deg": [-30.0, 30.0], "envelope.roll_count": 5,
+    "envelope.pitch_deg": [-30.0, 30.0], "envelope.pitch_count": 4, "gap.solver": "hamiltonian"})
+SMALL = dump_toml(SMALL_CONFIG)
 # a list envelope: points where the Euclidean nearest point differs from the L1 nearest one
 LIST_POINTS = [[0.0, 0.0], [6.0, 6.0], [0.0, 10.0], [20.0, -10.0], [-15.0, 5.0], [30.0, 30.0]]
-LIST = re.sub(r"roll_deg = .*?pitch_count = 10", f"points_deg = {LIST_POINTS}", SMALL.replace(
-    "roll_count = 5", "roll_count = 10").replace("pitch_count = 4", "pitch_count = 10"), flags=re.S)
+LIST = dump_toml(with_overrides(SMALL_CONFIG, {"envelope": {"points_deg": LIST_POINTS}}))
 # a full roll circle (periodic: -120 ... 180 deg) at pitch 0
-CIRCLE = SMALL.replace("roll_deg = [-30.0, 30.0]", "roll_deg = [-180.0, 180.0]").replace(
-    "pitch_deg = [-30.0, 30.0]", "pitch_deg = [0.0, 0.0]").replace(
-    "roll_count = 5", "roll_count = 6").replace("pitch_count = 4", "pitch_count = 1")
+CIRCLE = dump_toml(with_overrides(SMALL_CONFIG, {
+    "envelope.roll_deg": [-180.0, 180.0], "envelope.roll_count": 6,
+    "envelope.pitch_deg": [0.0, 0.0], "envelope.pitch_count": 1}))
 REPO = Path(__file__).resolve().parent.parent
 
 runner = CliRunner()
@@ -105,8 +105,8 @@ def circle_bank(tmp_path_factory):
 @pytest.fixture(scope="module")
 def scenario_bank(tmp_path_factory):
     out = tmp_path_factory.mktemp("inspect") / "scenarios.h5"
-    build_bank(SMALL + "\n[uncertainty]\ninertia_scale = [0.9, 1.1]\ninertia_count = 2\n", out,
-               progress=False)
+    build_bank(dump_toml(with_overrides(SMALL_CONFIG, {
+        "uncertainty.inertia_scale": [0.9, 1.1], "uncertainty.inertia_count": 2})), out, progress=False)
     return out
 
 

@@ -28,6 +28,8 @@ from typer.testing import CliRunner
 from bankc.compile.config import parse_config
 from bankc.errors import ConfigError
 
+from helpers.configs import default_config, dump_toml, with_overrides
+
 runner = CliRunner()
 
 
@@ -151,12 +153,9 @@ def test_separate_processes_with_other_hash_seeds_time_zones_and_jobs_give_one_d
     it covers the gap matrix and the QPs but not the build time."""
     from stress import determinism
 
-    from bankc.compile.config import default_config_text
-
     cfg = tmp_path / "small.toml"
-    cfg.write_text(default_config_text().replace("roll_count = 10", "roll_count = 4")
-                   .replace("pitch_count = 10", "pitch_count = 3")
-                   .replace('solver = "sdp"', 'solver = "hamiltonian"'))
+    cfg.write_text(dump_toml(with_overrides(default_config(), {
+        "envelope.roll_count": 4, "envelope.pitch_count": 3, "gap.solver": "hamiltonian"})))
     rows = determinism.run(str(cfg), determinism.VARIANTS[:3], timeout=300)
     assert len({r["stored"] for r in rows}) == 1
     assert all(r["recomputed"] == r["stored"] for r in rows)

@@ -327,13 +327,12 @@ def test_huge_finite_pitch_selects_an_edge_controller_without_raising(pitch, tmp
     Grid and list envelopes alike must answer OUTSIDE_ENVELOPE with a bounded torque."""
     from pathlib import Path
 
-    from bankc.compile.config import default_config_text
     from bankc.compile.pipeline import build_bank
 
-    text = default_config_text()
-    i, j = text.index("[envelope]"), text.index("[model]")
-    listed = (text[:i] + "[envelope]\npoints_deg = [[0.0, 0.0], [20.0, 10.0], [-30.0, 40.0]]\n\n"
-              + text[j:]).replace('solver = "sdp"', 'solver = "hamiltonian"')
+    from helpers.configs import default_config, dump_toml, with_overrides
+
+    listed = dump_toml(with_overrides(default_config(), {
+        "envelope": {"points_deg": [[0.0, 0.0], [20.0, 10.0], [-30.0, 40.0]]}, "gap.solver": "hamiltonian"}))
     paths = [Path(__file__).resolve().parents[1] / "banks" / "tuned.h5",
              build_bank(listed, tmp_path / "list.h5", progress=False).path]
     for path in paths:

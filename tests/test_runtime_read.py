@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from bankc import format as fmt
-from bankc.compile.config import default_config_text
 from bankc.compile.pipeline import build_bank
 from bankc.compile.write import write_bank
 from bankc.errors import (
@@ -24,10 +23,11 @@ from bankc.errors import (
 from bankc.runtime import MMPC, Bank, BankVersionWarning, Status, load_bank
 
 from helpers.banks import bank_values
+from helpers.configs import default_config, dump_toml, with_overrides
 from helpers.h5 import read_bank_h5
 
-SMALL = default_config_text().replace("roll_count = 10", "roll_count = 4").replace(
-    "pitch_count = 10", "pitch_count = 3").replace('solver = "sdp"', 'solver = "hamiltonian"')
+SMALL = dump_toml(with_overrides(default_config(), {
+    "envelope.roll_count": 4, "envelope.pitch_count": 3, "gap.solver": "hamiltonian"}))
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bankc.compile.config import default_config_text, parse_config
+from bankc.compile.config import parse_config
 from bankc.compile.envelope import make_envelope
 from bankc.compile.gapmatrix import (
     PRUNE_MARGIN,
@@ -26,19 +26,21 @@ from bankc.compile.reduce import METHODS, reduce_bank, worst_case
 from bankc.errors import ConfigError, NumericalError
 from bankc.quadrotor import attitude_distance
 
+from helpers.configs import default_config, dump_toml, with_overrides
+
 TH = 0.2
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _grid_config(n: int, extra: str = "", solver: str = "hamiltonian", half_width_deg: float = 60.0):
-    w = f"[{-half_width_deg}, {half_width_deg}]"
-    text = (default_config_text()
-            .replace("roll_deg = [-60.0, 60.0]", f"roll_deg = {w}")
-            .replace("pitch_deg = [-60.0, 60.0]", f"pitch_deg = {w}")
-            .replace("roll_count = 10", f"roll_count = {n}")
-            .replace("pitch_count = 10", f"pitch_count = {n}")
-            .replace('solver = "sdp"', f'solver = "{solver}"'))
-    return parse_config(text + extra)
+def _grid_config(n: int, uncertainty: dict | None = None, solver: str = "hamiltonian",
+                 half_width_deg: float = 60.0):
+    """The paper config on an n x n grid over +-half_width_deg, with an [uncertainty] table."""
+    w = [-half_width_deg, half_width_deg]
+    overrides = {"envelope.roll_deg": w, "envelope.pitch_deg": w, "envelope.roll_count": n,
+                 "envelope.pitch_count": n, "gap.solver": solver}
+    if uncertainty is not None:
+        overrides["uncertainty"] = uncertainty
+    return parse_config(dump_toml(with_overrides(default_config(), overrides)))
 
 
 def _models(n: int, half_width_deg: float = 60.0):
@@ -157,13 +159,7 @@ def test_pruned_bank_file_marks_bounds_and_loads(tmp_path):
 
 # ----------------------------------------------------------------------------- uncertainty
 
-UNC = """
-[uncertainty]
-inertia_scale = [0.9, 1.1]
-inertia_count = 2
-mass_scale = [1.0, 1.2]
-mass_count = 2
-"""
+UNC = {"inertia_scale": [0.9, 1.1], "inertia_count": 2, "mass_scale": [1.0, 1.2], "mass_count": 2}
 
 
 def _brute_min_cover(W: np.ndarray, th: float) -> int:
@@ -236,7 +232,7 @@ def test_mass_only_scenarios_give_the_nominal_bank_with_the_tightest_rotor_rows(
     from bankc.compile.pipeline import build_bank
 
     nominal = build_bank(_grid_config(5), tmp_path / "a.h5", progress=False)
-    heavy = "\n[uncertainty]\nmass_scale = [1.0, 1.4]\nmass_count = 3\n"
+    heavy = {"mass_scale": [1.0, 1.4], "mass_count": 3}
     res = build_bank(_grid_config(5, heavy), tmp_path / "b.h5", progress=False)
     assert res.models.n_scenarios == 3
     assert res.gaps.n_computed == 25 * 24 // 2  # identical models are solved once
@@ -300,10 +296,9 @@ def test_uncertainty_wider_than_the_threshold_is_a_config_error_and_writes_nothi
     from bankc.cli import app
 
     cfg = tmp_path / "wide.toml"
-    cfg.write_text(default_config_text() + "\n[uncertainty]\ninertia_scale = [0.3, 3.0]\ninertia_count = 2\n"
-                   .replace("", ""), "utf-8")
-    cfg.write_text(cfg.read_text("utf-8").replace("roll_count = 10", "roll_count = 3")
-                   .replace("pitch_count = 10", "pitch_count = 3").replace('solver = "sdp"', 'solver = "hamiltonian"'))
+    cfg.write_text(dump_toml(with_overrides(default_config(), {
+        "envelope.roll_count": 3, "envelope.pitch_count": 3, "gap.solver": "hamiltonian",
+        "uncertainty": {"inertia_scale": [0.3, 3.0], "inertia_count": 2}})), "utf-8")
     out = tmp_path / "wide.h5"
     r = CliRunner().invoke(app, ["build", str(cfg), "-o", str(out), "-q", "-j", "1"])
     assert r.exit_code == 2, r.output
@@ -311,18 +306,22 @@ def test_uncertainty_wider_than_the_threshold_is_a_config_error_and_writes_nothi
     assert list(tmp_path.iterdir()) == [cfg]
 
 
-@pytest.mark.parametrize("bad, field", [
-    ("inertia_scale = [0.0, 1.0]", "uncertainty.inertia_scale"),
-    ("inertia_scale = [1.2, 0.8]", "uncertainty.inertia_scale"),
-    ("inertia_count = 0", "uncertainty.inertia_count"),
-    ("inertia_scale = [1.0, 1.0]\ninertia_count = 3", "uncertainty.inertia_scale"),
-    ("mass_scale = [1.0, 40.0]\nmass_count = 2", "uncertainty.mass_scale"),
-    ("mass_count = 1.5", "uncertainty.mass_count"),
-    ("payload = 1", "uncertainty.payload"),
-])
+BAD_UNCERTAINTY = [
+    ({"inertia_scale": [0.0, 1.0]}, "uncertainty.inertia_scale"),
+    ({"inertia_scale": [1.2, 0.8]}, "uncertainty.inertia_scale"),
+    ({"inertia_count": 0}, "uncertainty.inertia_count"),
+    ({"inertia_scale": [1.0, 1.0], "inertia_count": 3}, "uncertainty.inertia_scale"),
+    ({"mass_scale": [1.0, 40.0], "mass_count": 2}, "uncertainty.mass_scale"),
+    ({"mass_count": 1.5}, "uncertainty.mass_count"),
+    ({"payload": 1}, "uncertainty.payload"),
+]
+
+
+@pytest.mark.parametrize("bad, field", BAD_UNCERTAINTY,
+                         ids=[", ".join(f"{k}={v}" for k, v in bad.items()) for bad, _ in BAD_UNCERTAINTY])
 def test_bad_uncertainty_fields_are_named(bad, field):
     with pytest.raises(ConfigError) as exc:
-        parse_config(default_config_text() + f"\n[uncertainty]\n{bad}\n")
+        parse_config(dump_toml(with_overrides(default_config(), {"uncertainty": bad})))
     assert exc.value.field == field if hasattr(exc.value, "field") else field in str(exc.value)
     assert field in str(exc.value)
 

@@ -172,9 +172,11 @@ def test_failed_solves_fall_back_to_the_last_plan():
 def test_nmpc_respects_the_rotor_rows_of_the_bank():
     """With the bank's rotor-limit rows, NMPC's plan stays inside the rotor polytope (eq. 3):
     every planned torque maps to rotor speeds within the limits."""
-    from bankc.compile.config import default_config_text, parse_config
+    from bankc.compile.config import parse_config
 
-    cfg = parse_config(default_config_text().replace("6.89e-5", "1.952e-7"))
+    from helpers.configs import default_config, dump_toml, with_overrides
+
+    cfg = parse_config(dump_toml(with_overrides(default_config(), {"vehicle.k_torque": 1.952e-7})))
     rows, lo, hi = cfg.vehicle.torque_polytope()
     t = cfg.vehicle.torque_limits()
     s = MPCSettings(Q=np.diag([1e4, 1e4, 1e4, 50, 50, 50]), P=np.diag([1e4, 1e4, 1e4, 50, 50, 50]),
