@@ -221,3 +221,58 @@ def test_the_python_api_block_runs(tmp_path, monkeypatch):
     assert ns["gaps"].matrix.shape == (100, 100)
     assert len(ns["red"].representatives) == 19
     assert float(np.max(ns["res"].reduction.worst_case_gap)) < 0.2
+
+
+# ---- measured figures come from the benchmark and campaign outputs ------------------------
+
+RESULTS = ROOT / "benchmarks" / "results"
+
+
+def _section(head: str) -> str:
+    a = TEXT.index(f"\n{head}\n")
+    return TEXT[a:TEXT.index("\n## ", a + len(head) + 2)]
+
+
+def test_every_output_block_of_measured_results_is_a_results_file_s():
+    """The code blocks and tables under "Measured results" are pasted benchmark outputs: each
+    one's lines stand, in order and contiguous, in a file of benchmarks/results/."""
+    section = _section("## Measured results")
+    pieces = re.findall(r"```\n(.*?)```", section, flags=re.S)
+    pieces += ["\n".join(t) for t in _tables(section)]
+    outputs = {p.name: p.read_text(encoding="utf-8") for p in RESULTS.glob("*.txt")}
+    assert len(pieces) >= 6
+    for piece in pieces:
+        lines = [ln.rstrip() for ln in piece.strip("\n").splitlines()]
+        found = [name for name, text in outputs.items()
+                 if "\n".join(lines) in "\n".join(ln.rstrip() for ln in text.splitlines())]
+        assert found, f"README block not in benchmarks/results: {lines[0]!r}"
+
+
+def _tables(section: str) -> list[list[str]]:
+    tables, cur = [], []
+    for ln in section.splitlines() + [""]:
+        if ln.startswith("|"):
+            cur.append(ln.rstrip())
+        elif cur:
+            tables.append(cur)
+            cur = []
+    return tables
+
+
+#: Numbers in the reliability table that are tolerances or targets, not counts.
+STATED_BOUNDS = {"1e-9", "2", "500"}
+
+
+def test_every_count_of_the_reliability_table_is_in_its_campaign_output():
+    """Each campaign row's 'tried' and 'handled' figures appear in the output file of the
+    campaign its command runs (benchmarks/results/reliability-NAME.txt), so none is typed."""
+    rows = [r for t in _tables(_section("## Reliability")) for r in t if "tests.stress." in r]
+    assert len(rows) >= 10
+    for row in rows:
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        name = re.search(r"tests\.stress\.(\w+)", cells[1]).group(1).replace("_", "-")
+        path = next(p for p in (RESULTS / f"reliability-{name}.txt", RESULTS / f"{name}.txt") if p.exists())
+        text = re.sub(r"e-0(\d)", r"e-\1", path.read_text(encoding="utf-8").replace(",", ""))  # 2.03e-09
+        numbers = re.findall(r"\d[\d,]*(?:\.\d+)?(?:e-?\d+)?", " ".join(cells[2:4]))
+        missing = [n for n in numbers if n.replace(",", "") not in text and n not in STATED_BOUNDS]
+        assert not missing, f"{path.name}: README states {missing} which the output does not hold"
