@@ -51,6 +51,30 @@ def _table(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def _check_options(jobs, executor: str, scheduler) -> int:
+    """The job count (all cores when None), after the options that cannot be checked by
+    typer alone; a bad one exits 2 naming it."""
+    if jobs is None:
+        import os
+
+        jobs = os.cpu_count() or 1
+    problem = None
+    if jobs < 1:
+        problem = f"--jobs: must be >= 1, got {jobs}"
+    elif executor not in ("local", "dask"):
+        problem = f"--executor: must be local or dask, got {executor!r}"
+    elif executor == "dask" and scheduler is None:
+        problem = ("--scheduler: --executor dask needs the address of a running Dask scheduler, "
+                   "e.g. --scheduler tcp://host:8786")
+    elif executor != "dask" and scheduler is not None:
+        problem = (f"--scheduler: {scheduler!r} is a Dask scheduler address, used only with "
+                   "--executor dask (the default executor is local processes)")
+    if problem:
+        typer.echo(f"error: {problem}", err=True)
+        raise typer.Exit(2)
+    return jobs
+
+
 @app.command("build")
 def build_command(
     config: Optional[Path] = typer.Argument(None, help="TOML build config (default: the embedded paper config)."),
@@ -81,24 +105,7 @@ def build_command(
     from bankc.compile.pipeline import build_bank
     from bankc.errors import BankWriteError, ConfigError, NumericalError
 
-    if jobs is None:
-        import os
-
-        jobs = os.cpu_count() or 1
-    if jobs < 1:
-        typer.echo("error: --jobs: must be >= 1, got %d" % jobs, err=True)
-        raise typer.Exit(2)
-    if executor not in ("local", "dask"):
-        typer.echo(f"error: --executor: must be local or dask, got {executor!r}", err=True)
-        raise typer.Exit(2)
-    if executor == "dask" and scheduler is None:
-        typer.echo("error: --scheduler: --executor dask needs the address of a running Dask scheduler, "
-                   "e.g. --scheduler tcp://host:8786", err=True)
-        raise typer.Exit(2)
-    if executor != "dask" and scheduler is not None:
-        typer.echo(f"error: --scheduler: {scheduler!r} is a Dask scheduler address, used only with "
-                   "--executor dask (the default executor is local processes)", err=True)
-        raise typer.Exit(2)
+    jobs = _check_options(jobs, executor, scheduler)
     chatty = not quiet and not as_json
     log = logging.getLogger(__name__).info if chatty else (lambda msg: None)  # stderr, unless `bankc -q`
     try:

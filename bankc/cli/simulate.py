@@ -181,6 +181,39 @@ def _fail(message: str, code: int = 2):
     raise typer.Exit(code)
 
 
+def _check_options(scenario, controllers, bank, mode, lam, duration, plot) -> tuple[list, Path]:
+    """The controller keys and the bank path, after every option and the extras they need
+    are checked (a bad one exits 2 naming it)."""
+    if scenario not in SCENARIOS:
+        _fail(f"--scenario: unknown {scenario!r}; choose from {', '.join(SCENARIOS)}")
+    try:
+        keys = parse_controllers(controllers or DEFAULT_CONTROLLERS[scenario])
+    except UsageProblem as exc:
+        _fail(str(exc))
+    if mode is not None and mode not in ("weights", "models"):
+        _fail(f"--mode: unknown {mode!r}; choose weights or models")
+    if lam is not None and not (0.0 <= lam <= 1.0):
+        _fail(f"--lam: must lie in [0, 1], got {lam:g}")
+    if duration is not None and not (duration > 0 and math.isfinite(duration)):
+        _fail(f"--duration: must be > 0 s, got {duration:g}")
+    if bank is None:
+        if not DEFAULT_BANK.is_file():
+            _fail(f"no --bank given and {DEFAULT_BANK} not found; build the paper's bank with "
+                  f"`bankc build -o paper.h5` and pass --bank paper.h5")
+        bank = DEFAULT_BANK
+    if "nmpc" in keys:
+        try:
+            import casadi  # noqa: F401
+        except ImportError:
+            _fail('nmpc needs CasADi, which is not installed: pip install ".[eval]"')
+    if plot is not None:
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            _fail("--plot needs matplotlib, which is not installed: pip install matplotlib")
+    return keys, bank
+
+
 @app.command("simulate")
 def simulate_command(
     scenario: str = typer.Option("attitude", help="attitude | attitude-wide | helix (scenario 2) | helix-mirrored "
@@ -209,33 +242,7 @@ def simulate_command(
     """
     from bankc.errors import BankError, NumericalError
 
-    if scenario not in SCENARIOS:
-        _fail(f"--scenario: unknown {scenario!r}; choose from {', '.join(SCENARIOS)}")
-    try:
-        keys = parse_controllers(controllers or DEFAULT_CONTROLLERS[scenario])
-    except UsageProblem as exc:
-        _fail(str(exc))
-    if mode is not None and mode not in ("weights", "models"):
-        _fail(f"--mode: unknown {mode!r}; choose weights or models")
-    if lam is not None and not (0.0 <= lam <= 1.0):
-        _fail(f"--lam: must lie in [0, 1], got {lam:g}")
-    if duration is not None and not (duration > 0 and math.isfinite(duration)):
-        _fail(f"--duration: must be > 0 s, got {duration:g}")
-    if bank is None:
-        if not DEFAULT_BANK.is_file():
-            _fail(f"no --bank given and {DEFAULT_BANK} not found; build the paper's bank with "
-                  f"`bankc build -o paper.h5` and pass --bank paper.h5")
-        bank = DEFAULT_BANK
-    if "nmpc" in keys:
-        try:
-            import casadi  # noqa: F401
-        except ImportError:
-            _fail('nmpc needs CasADi, which is not installed: pip install ".[eval]"')
-    if plot is not None:
-        try:
-            import matplotlib  # noqa: F401
-        except ImportError:
-            _fail("--plot needs matplotlib, which is not installed: pip install matplotlib")
+    keys, bank = _check_options(scenario, controllers, bank, mode, lam, duration, plot)
     try:
         report, results, _ = simulate_bank(bank, scenario, keys, mode=mode, lam=lam,
                                            duration=duration, progress=not quiet and not as_json and progress_enabled())

@@ -303,13 +303,7 @@ class MMPC:
 
         F.dot(e, out=qp.f)  # q = F e0
         if st.state_rows.size:
-            xr, crow = ss.xref, ss.crow
-            xr[0], xr[1], xr[2], xr[3], xr[4], xr[5] = rl[0], rl[1], rl[2], rl[3], rl[4], rl[5]
-            Phi_rows.dot(e, out=crow)
-            np.take(xr, st.state_comp, out=ss.xref_rows)
-            crow += ss.xref_rows
-            np.subtract(st.state_max, crow, out=qp.upper_rows)
-            np.subtract(st.state_min, crow, out=qp.lower_rows)
+            self._state_bounds(qp, Phi_rows, rl)
         U, status, name, iters = qp.solve()
 
         if status is Status.OK:
@@ -320,15 +314,7 @@ class MMPC:
                 status, name = Status.FALLBACK_PLAN, name + " (non-finite)"
                 qp.dirty = True
         if status is not Status.OK:
-            j = k - ss.plan_k
-            if ss.plan is not None and 1 <= j < st.horizon:
-                u0, u1, u2 = ss.plan[NU * j:NU * j + NU].tolist()
-                status = Status.FALLBACK_PLAN
-            else:
-                u0, u1, u2 = (self.workspaces[c].K0 @ e).tolist()
-                status = Status.FALLBACK_GAIN
-            if not math.isfinite(u0 + u1 + u2):  # cannot happen with a valid bank; be sure
-                u0, u1, u2 = st.u_safe
+            u0, u1, u2, status = self._fallback(c, k)
         elif thrust_bad:
             status = Status.THRUST_OUT_OF_RANGE
         elif not inside:
@@ -370,6 +356,33 @@ class MMPC:
         return _new_result(StepResult, (u, c, switching, status, iters, m, inside, name))
 
     # --- internals ----------------------------------------------------------------------------
+    def _state_bounds(self, qp, Phi_rows, rl):
+        """Bounds of the predicted-state rows for this step's e0 and reference (banks with
+        state bounds only): ``state_min - c <= X[rows] <= state_max - c``, c = Phi e0 + x_ref."""
+        st, ss = self.settings, self.state
+        xr, crow = ss.xref, ss.crow
+        xr[0], xr[1], xr[2], xr[3], xr[4], xr[5] = rl[0], rl[1], rl[2], rl[3], rl[4], rl[5]
+        Phi_rows.dot(ss.e, out=crow)
+        np.take(xr, st.state_comp, out=ss.xref_rows)
+        crow += ss.xref_rows
+        np.subtract(st.state_max, crow, out=qp.upper_rows)
+        np.subtract(st.state_min, crow, out=qp.lower_rows)
+
+    def _fallback(self, c: int, k: int):
+        """(u0, u1, u2, status) of a failed solve: the shifted previous plan for at most
+        N - 1 steps, else the unconstrained first move K0 e0 of controller ``c``."""
+        st, ss = self.settings, self.state
+        j = k - ss.plan_k
+        if ss.plan is not None and 1 <= j < st.horizon:
+            u0, u1, u2 = ss.plan[NU * j:NU * j + NU].tolist()
+            status = Status.FALLBACK_PLAN
+        else:
+            u0, u1, u2 = (self.workspaces[c].K0 @ ss.e).tolist()
+            status = Status.FALLBACK_GAIN
+        if not math.isfinite(u0 + u1 + u2):  # cannot happen with a valid bank; be sure
+            u0, u1, u2 = st.u_safe
+        return u0, u1, u2, status
+
     def _inputs(self, x, x_ref):
         try:
             nx, nr = len(x), len(x_ref)
