@@ -45,6 +45,12 @@ DAQP_STATUS: dict[int, tuple[str, Status]] = {
     1: ("EXIT_OPTIMAL", Status.OK),
     # soft-constraint optimum: we declare no soft constraints, so a hard one was violated
     2: ("EXIT_SOFT_OPTIMAL", _FAIL),
+    # hierarchical QPs only (not used here): stopped early at a point of the levels solved
+    3: ("EXIT_CONSTRAINED_POINT", _FAIL),
+    # optimal after cycling, but violating a constraint by more than primal_tol
+    4: ("EXIT_OPTIMAL_INEXACT", _FAIL),
+    # branch and bound only (not used here): feasible, optimality not proven
+    5: ("EXIT_FEASIBLE", _FAIL),
     -1: ("EXIT_INFEASIBLE", _FAIL),
     -2: ("EXIT_CYCLE", _FAIL),
     -3: ("EXIT_UNBOUNDED", _FAIL),

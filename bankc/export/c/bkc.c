@@ -804,6 +804,11 @@ const char *bkc_solver_flag_name(int flag)
     case 0: return "not solved";
     case DAQP_EXIT_OPTIMAL: return "EXIT_OPTIMAL";
     case DAQP_EXIT_SOFT_OPTIMAL: return "EXIT_SOFT_OPTIMAL";
+#ifdef DAQP_EXIT_OPTIMAL_INEXACT /* flags 3-5 of newer DAQP releases */
+    case DAQP_EXIT_CONSTRAINED_POINT: return "EXIT_CONSTRAINED_POINT";
+    case DAQP_EXIT_OPTIMAL_INEXACT: return "EXIT_OPTIMAL_INEXACT";
+    case DAQP_EXIT_FEASIBLE: return "EXIT_FEASIBLE";
+#endif
     case DAQP_EXIT_INFEASIBLE: return "EXIT_INFEASIBLE";
     case DAQP_EXIT_CYCLE: return "EXIT_CYCLE";
     case DAQP_EXIT_UNBOUNDED: return "EXIT_UNBOUNDED";
