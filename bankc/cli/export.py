@@ -53,6 +53,7 @@ def export_command(
                f"{result.prefix}_daqp.c  (see {result.directory / 'README.md'})")
     if result.precision == "single":
         typer.echo("warning: single precision is not step-equal to the Python runtime: float32 DAQP can end "
-                   "a solve inexact (exit 4), which the step answers with its fallback (measured: 65 of "
-                   "20,000 steps on banks/flight.h5, N = 20; 1 of 20,000 on the N = 5 banks; README, "
-                   "'Flight code in C'). Double precision matches it to 1e-9 N m.", err=True)
+                   "a solve inexact (exit 4), which the step answers with its fallback, and torques differ "
+                   "by up to 0.016 N m (measured: 10 inexact ends in 20,000 steps on banks/flight.h5, "
+                   "N = 20, none on the N = 5 banks; README, 'Flight code in C'). Double precision "
+                   "matches it to 1e-9 N m.", err=True)

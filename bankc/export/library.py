@@ -37,13 +37,17 @@ __all__ = ["ExportResult", "export_bank", "write_daqp", "default_prefix", "PRECI
 #: precision name -> (C type, size in bytes)
 PRECISIONS = {"double": ("double", 8), "single": ("float", 4)}
 
-#: DAQP settings of a single-precision export. Measured (20,000 sweep steps per committed
-#: bank against the double-precision Python runtime): with DAQP's defaults float32 solves
-#: cycle (EXIT_CYCLE: 27 on tuned.h5, 10 on tuned-odd.h5) or end inexact (exit flag 4);
-#: pivot_tol 1e-5 removes the cycling; primal_tol 1e-5 left 1-2 inexact ends in 60,000
-#: steps, 3e-5 none (1e-4 none, but torques up to 8e-4 N m off). dual/zero/progress
-#: tolerances at float's resolution (DAQP's defaults, 1e-12..1e-14, lie below it).
-SINGLE_TOLERANCES = {"primal_tol": 3e-5, "dual_tol": 1e-6, "zero_tol": 1e-7, "pivot_tol": 1e-5,
+#: DAQP settings of a single-precision export. With DAQP's defaults float32 solves cycle
+#: (EXIT_CYCLE: 27 on tuned.h5, 10 on tuned-odd.h5 in 20,000 sweep steps); pivot_tol 1e-5
+#: removes the cycling. primal_tol, measured with ``python -m tests.stress.export_equality
+#: --precision single --steps 20000`` (80,000 steps, the four committed banks, against the
+#: double-precision Python runtime): 3e-5: 66 solves end inexact (exit 4, 65 on the N = 20
+#: flight.h5), whose fallback plans put torques up to 2.69 N m off, 23 steps beyond
+#: 5e-4 N m; 1e-4: 10 inexact ends, 12 steps beyond 5e-4, at most 0.0158 N m; 3e-4: 3 and
+#: 28, 0.0157; 1e-3: 1 and 68, 0.0157. 1e-4 has the fewest torques beyond 5e-4 N m, and
+#: its worst case is as small as the others'. dual/zero/progress tolerances at float's resolution (DAQP's
+#: defaults, 1e-12..1e-14, lie below it).
+SINGLE_TOLERANCES = {"primal_tol": 1e-4, "dual_tol": 1e-6, "zero_tol": 1e-7, "pivot_tol": 1e-5,
                      "progress_tol": 1e-7}
 
 

@@ -128,9 +128,11 @@ def _use(result, header: dict) -> str:
                    "is reported.")
     single_text = ("" if result.precision == "double" else
                    "\nSingle precision: DAQP runs with the tolerances of `" + p + "_data.h` "
-                   "(its defaults sit below float's resolution and cycle); on realistic inputs the "
-                   "torques are those of the double-precision runtime within 5e-4 N*m. Inputs a "
-                   "float cannot hold (beyond 3.4e38) are INVALID_INPUT.\n")
+                   "(its defaults sit below float's resolution and cycle). On realistic inputs the "
+                   "torques of bankc's committed banks were those of the double-precision runtime "
+                   "within 5e-4 N*m on all but 12 of 80,000 steps, and within 0.016 N*m on every "
+                   "step; where float32 DAQP ends a solve inexact (exit 4) the step falls back. "
+                   "Inputs a float cannot hold (beyond 3.4e38) are INVALID_INPUT.\n")
     return f"""
 ## Use
 
