@@ -1,8 +1,6 @@
 """Stage 1: every bad input is refused with a ConfigError naming the field; nothing is written."""
 
-import copy
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,32 +11,14 @@ from bankc.cli import app
 from bankc.compile.config import default_config_text, load_config, parse_config
 from bankc.errors import ConfigError
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from helpers.configs import DELETE, default_config, dump_toml, with_overrides
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _base():
-    return tomllib.loads(default_config_text())
-
-
 def _with(path, value):
-    d = copy.deepcopy(_base())
-    *head, last = path.split(".")
-    node = d
-    for k in head:
-        node = node.setdefault(k, {})
-    if value is _DELETE:
-        del node[last]
-    else:
-        node[last] = value
-    return d
+    return with_overrides(default_config(), {path: value})
 
-
-_DELETE = object()
 
 BAD = [
     ("vehicle.mass", 0.0, "> 0"),
@@ -87,7 +67,7 @@ BAD = [
     ("vehicle.mass", "heavy", "wrong type"),
     ("vehicle.wings", 2, "unknown key"),
     ("mpc.Qf", [1.0], "unknown key"),
-    ("vehicle.mass", _DELETE, "required"),
+    ("vehicle.mass", DELETE, "required"),
 ]
 
 
@@ -103,7 +83,7 @@ def test_bad_field_is_named(path, value, needle):
 
 
 def test_unknown_top_level_section():
-    d = _base()
+    d = default_config()
     d["solver"] = {"x": 1}
     with pytest.raises(ConfigError, match="unknown key") as info:
         parse_config(d)
@@ -111,7 +91,7 @@ def test_unknown_top_level_section():
 
 
 def test_points_list_refuses_singular_pitch_and_duplicates():
-    d = _base()
+    d = default_config()
     d["envelope"] = {"points_deg": [[0.0, 0.0], [10.0, 90.0]]}
     with pytest.raises(ConfigError, match="singular") as info:
         parse_config(d)
@@ -152,14 +132,10 @@ def _vehicle(**changes):
 
 
 def _with_all(changes):
-    d = _base()
-    for path, value in changes.items():
-        sec, key = path.split(".")
-        if value is _DELETE:
-            d[sec].pop(key, None)
-        else:
-            d[sec][key] = value
-    return d
+    """The default config with {"table.key": value} set; DELETE of an absent key is a no-op."""
+    d = default_config()
+    present = {k: v for k, v in changes.items() if v is not DELETE or k.split(".")[1] in d[k.split(".")[0]]}
+    return with_overrides(d, present)
 
 
 def test_torque_bounds_through_the_mixer():
@@ -264,7 +240,7 @@ def test_mixer_box_is_the_extent_of_the_polytope_over_every_thrust(config):
 def test_torque_limits_key_and_explicit_bounds():
     assert _vehicle(torque_limits="box").torque_limits_kind == "box"
     # explicit bounds: that box (with the rotor rows), whether the key says "box" or is left out
-    for kind in ("box", _DELETE):
+    for kind in ("box", DELETE):
         tb = _vehicle(torque_bounds=[0.5, 0.5, 0.1], torque_limits=kind)
         assert tb.torque_limits_kind == "box"
         np.testing.assert_array_equal(tb.torque_limits(), [0.5, 0.5, 0.1])
@@ -288,8 +264,7 @@ def test_cli_exit_2_and_nothing_written(tmp_path, path, value, needle):
 
     d = _with(path, value)
     cfg = tmp_path / "bad.toml"
-    # write via JSON-ish TOML: only simple values are needed here
-    cfg.write_text(_to_toml(d))
+    cfg.write_text(dump_toml(d))
     out = tmp_path / "bank.h5"
     res = runner.invoke(app, ["build", str(cfg), "-o", str(out), "--quiet"])
     assert res.exit_code == 2, res.output
@@ -311,23 +286,3 @@ def test_cli_bad_override(tmp_path):
     res = runner.invoke(app, ["build", "-o", str(tmp_path / "b.h5"), "--jobs", "0", "--quiet"])
     assert res.exit_code == 2 and "--jobs" in res.output
     assert list(tmp_path.iterdir()) == []
-
-
-def _to_toml(d):
-    def val(v):
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, float):
-            return "nan" if math.isnan(v) else ("inf" if v == math.inf else ("-inf" if v == -math.inf else repr(v)))
-        if isinstance(v, int):
-            return str(v)
-        if isinstance(v, str):
-            return '"' + v + '"'
-        return "[" + ", ".join(val(x) for x in v) + "]"
-
-    lines = []
-    for sec, table in d.items():
-        lines.append(f"[{sec}]")
-        for k, v in table.items():
-            lines.append(f"{k} = {val(v)}")
-    return "\n".join(lines) + "\n"
