@@ -67,6 +67,11 @@ def signed_message(content_digest: str) -> bytes:
 
 NX = 6  # states [roll, pitch, yaw, p, q, r]
 NU = 3  # inputs [tau_x, tau_y, tau_z]
+#: Soft-switching modes (``/switching@mode``): "weights" blends P, Q, R (the paper);
+#: "models" also blends the prediction models A, B.
+SWITCHING_MODES = ("weights", "models")
+#: The closed range of the soft-switching lambda (``/switching@lam``).
+LAM_RANGE = (0.0, 1.0)
 
 
 @dataclass(frozen=True)

@@ -286,3 +286,23 @@ def test_cli_bad_override(tmp_path):
     res = runner.invoke(app, ["build", "-o", str(tmp_path / "b.h5"), "--jobs", "0", "--quiet"])
     assert res.exit_code == 2 and "--jobs" in res.output
     assert list(tmp_path.iterdir()) == []
+
+
+def test_switching_rules_are_the_formats():
+    """The config schema's modes and the lambda check say what the bank format says
+    (bankc.format.SWITCHING_MODES, LAM_RANGE), the one place the runtime reads them from."""
+    import json
+
+    from bankc import format as fmt
+    from bankc.compile.config import config_schema
+
+    sw = config_schema()["properties"]["switching"]["properties"]
+    assert tuple(sw["mode"]["enum"]) == fmt.SWITCHING_MODES
+    lo, hi = fmt.LAM_RANGE
+    for lam, ok in ((lo, True), (hi, True), (lo - 1e-12, False), (hi + 1e-12, False)):
+        if ok:
+            assert parse_config(_with("switching.lam", lam)).switching.lam == lam
+        else:
+            with pytest.raises(ConfigError, match="switching.lam"):
+                parse_config(_with("switching.lam", lam))
+    assert json.loads((ROOT / "schemas" / "build-config.schema.json").read_text()) == config_schema()

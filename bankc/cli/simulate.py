@@ -190,9 +190,11 @@ def _check_options(scenario, controllers, bank, mode, lam, duration, plot) -> tu
         keys = parse_controllers(controllers or DEFAULT_CONTROLLERS[scenario])
     except UsageProblem as exc:
         _fail(str(exc))
-    if mode is not None and mode not in ("weights", "models"):
-        _fail(f"--mode: unknown {mode!r}; choose weights or models")
-    if lam is not None and not (0.0 <= lam <= 1.0):
+    from bankc.format import LAM_RANGE, SWITCHING_MODES
+
+    if mode is not None and mode not in SWITCHING_MODES:
+        _fail(f"--mode: unknown {mode!r}; choose {' or '.join(SWITCHING_MODES)}")
+    if lam is not None and not (LAM_RANGE[0] <= lam <= LAM_RANGE[1]):
         _fail(f"--lam: must lie in [0, 1], got {lam:g}")
     if duration is not None and not (duration > 0 and math.isfinite(duration)):
         _fail(f"--duration: must be > 0 s, got {duration:g}")

@@ -31,6 +31,7 @@ from bankc.compile.config import (
     config_schema,
 )
 from bankc.errors import ConfigError
+from bankc.format import LAM_RANGE
 
 __all__ = ["check_schema", "build_config"]
 
@@ -207,7 +208,7 @@ def _dare_detectable(Q: np.ndarray, yaw_weight: float) -> None:
 def _switching(s: dict) -> SwitchingConfig:
     """[switching]: lambda in [0, 1], mode, hysteresis in [0, 90) degrees."""
     lam = checks.finite("switching.lam", s.get("lam", 0.5))
-    if not 0.0 <= lam <= 1.0:
+    if not LAM_RANGE[0] <= lam <= LAM_RANGE[1]:
         raise ConfigError("switching.lam", f"must lie in [0, 1], got {lam!r}")
     hyst = checks.finite("switching.hysteresis_deg", s.get("hysteresis_deg", 0.0))
     if not 0.0 <= hyst < 90.0:

@@ -23,12 +23,11 @@ import numpy as np
 
 from bankc import format as fmt
 from bankc.errors import BankFormatError
+from bankc.format import SWITCHING_MODES
 from bankc.quadrotor import GRAVITY, Rotors
 
 __all__ = ["Bank", "SWITCHING_MODES", "INPUT_LIMITS"]
 
-#: Soft-switching modes: "weights" blends P, Q, R (the paper); "models" also A, B.
-SWITCHING_MODES = ("weights", "models")
 #: Input-row rules: "rotor" (1.2) recomputes the rows' bounds for a commanded thrust.
 INPUT_LIMITS = ("fixed", "rotor")
 

@@ -138,7 +138,7 @@ def _scalars(b) -> None:
             b.bad(name, f"{name} is not finite")
     if not 0.0 < b.sample_time <= 1.0:
         b.bad("sample_time", f"sample time must lie in (0, 1] s, got {b.sample_time}")
-    if not 0.0 <= b.lam <= 1.0:
+    if not fmt.LAM_RANGE[0] <= b.lam <= fmt.LAM_RANGE[1]:
         b.bad("lam", f"lambda must lie in [0, 1], got {b.lam}")
     if b.mode not in SWITCHING_MODES:
         b.bad("mode", f"switching mode must be one of {SWITCHING_MODES}, got {b.mode!r}")

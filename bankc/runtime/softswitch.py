@@ -36,6 +36,8 @@ from collections import deque
 
 import numpy as np
 
+from bankc.format import LAM_RANGE
+
 __all__ = ["alpha_schedule", "SoftSwitch"]
 
 
@@ -62,7 +64,7 @@ def alpha_schedule(k: int, k_s: int, horizon: int, lam: float) -> np.ndarray:
         raise ValueError(f"alpha_schedule: k = {k} precedes the switch start k_s = {k_s}")
     if horizon < 1:
         raise ValueError(f"alpha_schedule: horizon must be >= 1, got {horizon}")
-    if not 0.0 <= lam <= 1.0:
+    if not LAM_RANGE[0] <= lam <= LAM_RANGE[1]:
         raise ValueError(f"alpha_schedule: lambda must lie in [0, 1], got {lam}")
     N = int(horizon)
     alpha = np.zeros(N + 1)

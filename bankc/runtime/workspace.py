@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bankc.errors import BankFormatError
-from bankc.format import NU, NX
+from bankc.format import LAM_RANGE, NU, NX
 from bankc.mpc import Condenser
 from bankc.quadrotor import scale_into_rows
 from bankc.runtime.bank import SWITCHING_MODES
@@ -36,7 +36,7 @@ def check_options(bank, lam, mode, hysteresis) -> tuple[float, str, float]:
     lam = bank.lam if lam is None else float(lam)
     mode = bank.mode if mode is None else str(mode)
     hysteresis = bank.hysteresis if hysteresis is None else float(hysteresis)
-    if not 0.0 <= lam <= 1.0:
+    if not LAM_RANGE[0] <= lam <= LAM_RANGE[1]:
         raise ValueError(f"lam must lie in [0, 1], got {lam}")
     if mode not in SWITCHING_MODES:
         raise ValueError(f"mode must be one of {SWITCHING_MODES}, got {mode!r}")
