@@ -70,6 +70,9 @@ NU = 3  # inputs [tau_x, tau_y, tau_z]
 #: Soft-switching modes (``/switching@mode``): "weights" blends P, Q, R (the paper);
 #: "models" also blends the prediction models A, B.
 SWITCHING_MODES = ("weights", "models")
+#: Closest two values of a grid axis may lie (rad): the selector's O(1) index arithmetic
+#: divides by the spacing (0.2 arc-seconds, far below any attitude grid).
+MIN_GRID_SPACING = 1e-6
 #: The closed range of the soft-switching lambda (``/switching@lam``).
 LAM_RANGE = (0.0, 1.0)
 

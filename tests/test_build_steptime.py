@@ -60,10 +60,19 @@ def test_the_cli_prints_the_step_time_always_and_the_warning_in_text_and_json(tm
     assert s["step_median_s"] == pytest.approx(0.005) and any("MMPC step" in w for w in s["warnings"])
 
 
-def test_a_compiled_bank_the_runtime_would_refuse_is_not_written(tmp_path):
-    """Two pitch values 1e-5 deg apart (below the runtime's 1e-6 rad grid spacing): the build
-    stops after condensing, naming the element, and writes nothing."""
+def test_a_compiled_bank_the_runtime_would_refuse_is_not_written(tmp_path, monkeypatch):
+    """The build loads what it compiled with the runtime's own checks before writing. Two pitch
+    values 1e-5 deg apart (below the format's 1e-6 rad grid spacing) used to reach that check;
+    the config stage now refuses them, naming the count. To reach the check itself, the
+    runtime's Hessian cap is lowered below what the tiny bank holds: the build stops after
+    condensing, naming the element, and writes nothing."""
+    import bankc.runtime.checks as runtime_checks
+
     cfg = dump_toml(with_overrides(TINY_CONFIG, {"envelope.pitch_deg": [0.0, 0.00001]}))
-    with pytest.raises(ConfigError, match=r"would not load .*\[/envelope/pitch_values\]"):
+    with pytest.raises(ConfigError, match="rad apart") as info:
         build_bank(cfg, tmp_path / "b.h5", progress=False)
+    assert info.value.path == "envelope.pitch_count"
+    monkeypatch.setattr(runtime_checks, "MAX_HESSIAN", 1e-3)
+    with pytest.raises(ConfigError, match=r"would not load .*\[/controllers/H\]"):
+        build_bank(TINY, tmp_path / "b.h5", progress=False)
     assert not list(tmp_path.iterdir())

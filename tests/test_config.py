@@ -306,3 +306,24 @@ def test_switching_rules_are_the_formats():
             with pytest.raises(ConfigError, match="switching.lam"):
                 parse_config(_with("switching.lam", lam))
     assert json.loads((ROOT / "schemas" / "build-config.schema.json").read_text()) == config_schema()
+
+
+def test_a_config_that_validates_builds_a_grid_and_pitch_the_reader_accepts():
+    """Two configs hypothesis found that passed validation but built banks the reader refused:
+    an operating pitch 2e-14 deg short of 90 (QP Hessian 1.9e29) and roll values closer than
+    the format's grid spacing. Both are config errors now, naming the field."""
+    from bankc.format import MIN_GRID_SPACING
+
+    with pytest.raises(ConfigError, match="singular") as info:
+        parse_config(_with("envelope", {"points_deg": [[0.0, 89.99999999999997]]}))
+    assert info.value.path == "envelope.points_deg[0][1]"
+    with pytest.raises(ConfigError, match="singular") as info:
+        parse_config(_with("envelope.pitch_deg", [-10.0, 89.5]))
+    assert info.value.path == "envelope.pitch_deg[1]"
+    assert parse_config(_with("envelope.pitch_deg", [-89.0, 89.0])).envelope.pitch_deg == (-89.0, 89.0)
+    width = np.rad2deg(MIN_GRID_SPACING)  # two values exactly at the spacing pass, closer fail
+    ok = parse_config(_with_all({"envelope.roll_deg": [0.0, width * 1.01], "envelope.roll_count": 2}))
+    assert ok.envelope.roll_count == 2
+    with pytest.raises(ConfigError, match="rad apart") as info:
+        parse_config(_with_all({"envelope.roll_deg": [0.0, width * 0.99], "envelope.roll_count": 2}))
+    assert info.value.path == "envelope.roll_count"

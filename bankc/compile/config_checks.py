@@ -15,7 +15,8 @@ import numpy as np
 from bankc.errors import ConfigError
 
 __all__ = ["finite", "positive", "enum", "open_unit", "count", "matrix", "psd", "closed_range",
-           "pitch_range", "time_limit", "pivots"]
+           "pitch_range", "operating_pitch", "operating_pitch_range", "OPERATING_PITCH_MAX_DEG",
+           "time_limit", "pivots"]
 
 
 def finite(path: str, value) -> float:
@@ -98,6 +99,29 @@ def closed_range(path, value, lo, hi, *, lo_open=False, hi_open=False, what="deg
         raise ConfigError(path, f"must lie in {left}{lo:g}, {hi:g}{right} {what}, got [{a:g}, {b:g}]")
     if a > b:
         raise ConfigError(path, f"min must not exceed max, got [{a:g}, {b:g}]")
+    return (a, b)
+
+
+#: Largest |pitch| of an operating point, deg. H(eta) of eq. 2 is singular at +-90 deg;
+#: its 1/cos(pitch) terms are 57 at 89 deg and 1.9e15 at 90 - 2e-14 deg, where a config
+#: that passed a check of (-90, 90) built a bank whose QP Hessian (1.9e29) the runtime
+#: refuses. No Euler-angle attitude model is meaningful that close to the singularity.
+OPERATING_PITCH_MAX_DEG = 89.0
+
+
+def operating_pitch(path, value) -> float:
+    """The pitch of an operating point, deg, within +-:data:`OPERATING_PITCH_MAX_DEG`."""
+    p = finite(path, value)
+    if abs(p) > OPERATING_PITCH_MAX_DEG:
+        lim = OPERATING_PITCH_MAX_DEG
+        raise ConfigError(path, f"must lie within [-{lim:g}, {lim:g}] degrees: H(eta) of eq. 2 is singular "
+                                f"at pitch +-90 deg; got {p:g}")
+    return p
+
+
+def operating_pitch_range(path, value):
+    """[min, max] pitch of the operating points, deg, within +-:data:`OPERATING_PITCH_MAX_DEG`."""
+    a, b = (operating_pitch(f"{path}[{i}]", x) for i, x in enumerate(pitch_range(path, value)))
     return (a, b)
 
 

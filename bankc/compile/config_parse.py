@@ -31,7 +31,7 @@ from bankc.compile.config import (
     config_schema,
 )
 from bankc.errors import ConfigError
-from bankc.format import LAM_RANGE
+from bankc.format import LAM_RANGE, MIN_GRID_SPACING
 
 __all__ = ["check_schema", "build_config"]
 
@@ -111,29 +111,28 @@ def _envelope(e: dict) -> EnvelopeConfig:
     envelope = EnvelopeConfig(
         roll_deg=checks.closed_range("envelope.roll_deg", e.get("roll_deg", [-60.0, 60.0]), -180.0, 180.0),
         roll_count=checks.count("envelope.roll_count", e.get("roll_count", 10)),
-        pitch_deg=checks.pitch_range("envelope.pitch_deg", e.get("pitch_deg", [-60.0, 60.0])),
+        pitch_deg=checks.operating_pitch_range("envelope.pitch_deg", e.get("pitch_deg", [-60.0, 60.0])),
         pitch_count=checks.count("envelope.pitch_count", e.get("pitch_count", 10)),
     )
-    for axis in ("roll", "pitch"):
+    for axis, values in zip(("roll", "pitch"), envelope.axes_deg()):
         lo, hi = getattr(envelope, f"{axis}_deg")
         if getattr(envelope, f"{axis}_count") > 1 and lo == hi:
             raise ConfigError(f"envelope.{axis}_deg", f"a range of zero width needs {axis}_count = 1")
+        step = float(np.min(np.diff(np.deg2rad(values)))) if values.size > 1 else math.inf
+        if step < MIN_GRID_SPACING:
+            raise ConfigError(f"envelope.{axis}_count", f"the grid values would lie {step:.3g} rad apart; a bank's "
+                              f"grid needs at least {MIN_GRID_SPACING:g} rad: fewer points or a wider range")
     return envelope
 
 
 def _envelope_points(points: list) -> EnvelopeConfig:
-    """envelope.points_deg: distinct [roll, pitch] in (-180, 180] x (-90, 90) degrees."""
+    """envelope.points_deg: distinct [roll, pitch] in (-180, 180] x [-89, 89] degrees."""
     pts = []
     for i, (r, p) in enumerate(points):
         r = checks.finite(f"envelope.points_deg[{i}][0]", r)
-        p = checks.finite(f"envelope.points_deg[{i}][1]", p)
+        p = checks.operating_pitch(f"envelope.points_deg[{i}][1]", p)
         if not -180.0 < r <= 180.0:
             raise ConfigError(f"envelope.points_deg[{i}][0]", f"roll must lie in (-180, 180] degrees, got {r:g}")
-        if not -90.0 < p < 90.0:
-            raise ConfigError(
-                f"envelope.points_deg[{i}][1]",
-                f"pitch must lie strictly inside (-90, 90) degrees (H(eta) of eq. 2 is singular at +-90), got {p:g}",
-            )
         pts.append((r, p))
     if len(set(pts)) != len(pts):
         raise ConfigError("envelope.points_deg", "operating points must be distinct")

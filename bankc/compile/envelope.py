@@ -2,8 +2,8 @@
 
 Roll lives on (-pi, pi]; a roll range spanning the full circle is periodic, and its
 grid is ``-180 + 360 (k + 1) / n`` degrees, k = 0..n-1 (no duplicate at +-180).
-Pitch lies strictly inside (-pi/2, pi/2): the config stage refuses ranges reaching
-+-90 deg, where H(eta) of eq. 2 is singular.
+Pitch lies within +-89 deg: the config stage refuses operating points closer to +-90 deg,
+where H(eta) of eq. 2 is singular (``config_checks.OPERATING_PITCH_MAX_DEG``).
 """
 
 from __future__ import annotations

@@ -24,6 +24,7 @@ import math
 import numpy as np
 
 from bankc import format as fmt
+from bankc.format import MIN_GRID_SPACING
 from bankc.quadrotor import jacobians, zoh
 
 __all__ = ["CAPS", "MAX_HESSIAN", "MIN_GRID_SPACING", "beyond_caps", "validate"]
@@ -40,9 +41,6 @@ CAPS = {
 }
 
 _RTOL = 1e-9  # symmetry, definiteness and "equals" checks, relative to the matrix' scale
-#: Closest two values of a grid axis may lie (rad): the selector's O(1) index arithmetic
-#: divides by the spacing (0.2 arc-seconds, far below any attitude grid).
-MIN_GRID_SPACING = 1e-6
 #: Largest |H| entry: a decade below where DAQP breaks (its infinity is 1e30; measured on a
 #: paper-like bank: entries of 2.8e26 solve, 2.8e29 fail most solves, 1e100 fail the setup).
 MAX_HESSIAN = 1e26

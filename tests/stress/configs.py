@@ -32,6 +32,8 @@ from pathlib import Path
 import numpy as np
 from hypothesis import strategies as st
 
+from bankc.format import MIN_GRID_SPACING
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
@@ -149,7 +151,9 @@ ENUMS = {"vehicle.torque_limits": ("mixer", "box"), "gap.metric": ("nugap", "gap
 MATRICES = {"vehicle.inertia": (3, True), "mpc.Q": (6, False), "mpc.P": (6, False),
             "mpc.R": (3, True)}
 #: Angle ranges: (lo, hi, open at both ends).
-RANGES = {"envelope.roll_deg": (-180.0, 180.0, False), "envelope.pitch_deg": (-90.0, 90.0, True),
+#: Operating points keep |pitch| <= 89 deg (bankc.compile.config_checks.OPERATING_PITCH_MAX_DEG);
+#: state bounds may reach (but not touch) +-90.
+RANGES = {"envelope.roll_deg": (-180.0, 180.0, False), "envelope.pitch_deg": (-89.0, 89.0, False),
           "mpc.roll_bounds_deg": (-180.0, 180.0, False), "mpc.pitch_bounds_deg": (-90.0, 90.0, True)}
 
 non_finite = st.sampled_from([math.nan, INF, -INF])
@@ -329,7 +333,7 @@ def _points_case(draw, base):
     path = "envelope.points_deg"
     i = draw(st.integers(0, len(pts) - 1))
     if how == "singular pitch":
-        pts[i][1] = draw(st.sampled_from([1.0, -1.0])) * draw(st.sampled_from([90.0, 90.5, 1e9]))
+        pts[i][1] = draw(st.sampled_from([1.0, -1.0])) * draw(st.sampled_from([89.5, 90.0 - 2e-14, 90.0, 90.5, 1e9]))
     elif how == "roll outside":
         pts[i][0] = draw(st.sampled_from([-180.0, -180.5, 180.0 + 1e-9, 720.0, -1e300]))
     elif how == "non-finite":
@@ -485,7 +489,7 @@ def valid_configs(draw):
         vehicle["torque_limits"] = kind
     if draw(st.booleans()):
         pts = draw(st.lists(st.tuples(st.floats(-180.0, 180.0, exclude_min=True),
-                                      st.floats(-90.0, 90.0, exclude_min=True, exclude_max=True)),
+                                      st.floats(-89.0, 89.0)),
                             min_size=1, max_size=30, unique=True))
         envelope = {"points_deg": [list(p) for p in pts]}
     else:
@@ -493,7 +497,9 @@ def valid_configs(draw):
         for axis, (lo, hi, open_) in (("roll", RANGES["envelope.roll_deg"]),
                                       ("pitch", RANGES["envelope.pitch_deg"])):
             rng_ = draw(_angle_range(lo, hi, open_))
-            count = 1 if rng_[0] == rng_[1] else draw(st.integers(1, 10_000))
+            # at most as many values as keep them MIN_GRID_SPACING apart (the reader's rule)
+            most = min(10_000, int(math.radians(rng_[1] - rng_[0]) / (1.001 * MIN_GRID_SPACING)) + 1)
+            count = 1 if rng_[0] == rng_[1] else draw(st.integers(1, most))
             if draw(st.booleans()):
                 envelope[f"{axis}_deg"] = rng_
                 envelope[f"{axis}_count"] = count
