@@ -8,6 +8,13 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+from hypothesis import settings  # noqa: E402
+
+#: ``HYPOTHESIS_PROFILE=ci`` (set by .ci/run): the same examples on every run, so a CI result
+#: is reproducible; without it hypothesis draws new examples each run and keeps looking.
+settings.register_profile("ci", derandomize=True, database=None)
+if os.environ.get("HYPOTHESIS_PROFILE"):
+    settings.load_profile(os.environ["HYPOTHESIS_PROFILE"])
 
 #: Tolerances, kept as named data (cvxpy / OSQP habit).
 TOL = {
