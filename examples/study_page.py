@@ -6,16 +6,14 @@ docstring of ``examples/study_rules.py``, printed as committed.
 
 from __future__ import annotations
 
-import math
-
 import study_rules as R
+from results_page import _f as _fmt
 from results_page import _table
 
 
 def _f(v, spec=".3g") -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "-"
-    return format(float(v) + 0.0, spec)
+    """results_page's cell format ("-" for None and non-finite), three digits by default."""
+    return _fmt(v, spec)
 
 
 def _us(ms) -> str:

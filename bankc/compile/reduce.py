@@ -267,6 +267,8 @@ def _undominated(cover: np.ndarray, cost: np.ndarray, pinned: np.ndarray, n_scen
     S = int(n_scenarios)
     keep = cover.any(axis=0)
     keep[pinned] = True
+    if S == 1:
+        return np.flatnonzero(keep)
     for j in range(K):
         if not keep[j] or j in pinned:
             continue

@@ -290,7 +290,9 @@ class MMPC:
             if not st.thrust_aware:
                 guard = st.guard_stored
             else:
-                if T != qp.thrust:  # Rotors.row_bound_values, inlined: bounds on every stage
+                # Rotors.row_bound_values and qp.set_input_bounds(T, lo, hi), inlined: the call
+                # measured +0.07 us of the <= 1 us thrust budget (bench_runtime, tuned.h5)
+                if T != qp.thrust:
                     lpt, w_min, w_max, inv = st.thrust_rule
                     level = T * lpt
                     lo, hi = (w_min - level) * inv, (w_max - level) * inv
