@@ -8,8 +8,9 @@ machine-readable one is ``schemas/bank.schema.json`` (generated from
 file walk it validates, :func:`manifest`, are :mod:`bankc.format_schema`).
 
 Symbols: ``M`` grid models, ``Mr`` representatives (controllers, the paper's M'),
-``N`` horizon, ``n = 6`` states, ``m = 3`` inputs, ``nc`` general inequality rows on the
-predicted states, ``ni`` rows on each input u_i (the rotor limits; 0 for a box only).
+``N`` horizon, ``NB`` free moves (move blocks; N without blocking), ``n = 6`` states,
+``m = 3`` inputs, ``nc`` general inequality rows on the predicted states, ``ni`` rows on
+each input u_i (the rotor limits; 0 for a box only).
 
 Integrity
 ---------
@@ -36,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 FORMAT_NAME = "bankc-bank"
-FORMAT_VERSION = "1.2"
+FORMAT_VERSION = "1.3"
 SUPPORTED_MAJOR = 1
 
 #: Root attributes.
@@ -67,9 +68,10 @@ def signed_message(content_digest: str) -> bytes:
 
 NX = 6  # states [roll, pitch, yaw, p, q, r]
 NU = 3  # inputs [tau_x, tau_y, tau_z]
-#: Soft-switching modes (``/switching@mode``): "weights" blends P, Q, R (the paper);
-#: "models" also blends the prediction models A, B.
-SWITCHING_MODES = ("weights", "models")
+#: Soft-switching modes (``/switching@mode``): "weights" blends P, Q, R over the horizon
+#: (the paper); "models" also blends the prediction models A, B; "moves" blends the first
+#: moves of the two controllers' own QPs (:mod:`bankc.runtime.softswitch`).
+SWITCHING_MODES = ("weights", "models", "moves")
 #: Closest two values of a grid axis may lie (rad): the selector's O(1) index arithmetic
 #: divides by the spacing (0.2 arc-seconds, far below any attitude grid).
 MIN_GRID_SPACING = 1e-6
@@ -124,7 +126,9 @@ def _i(path, kind, shape, units, doc, **kw):
 #: point, K = M * S models (model k = point * S + scenario; K = M without scenarios), Mr
 #: controllers. 1.1 added the optional scenario, pruning and worst-case elements; a 1.0
 #: bank is a 1.1 bank without them. 1.2 added ``/controllers@input_limits`` (thrust-aware
-#: rotor rows); a 1.1 bank is a 1.2 bank whose input rows stay at their hover bounds.
+#: rotor rows); a 1.1 bank is a 1.2 bank whose input rows stay at their hover bounds. 1.3 added
+#: ``/controllers/move_blocks`` (absent: NB = N, every move free) and the switching mode
+#: "moves"; a 1.2 bank is a 1.3 bank without them.
 LAYOUT: tuple[Item, ...] = (
     # --- provenance -------------------------------------------------------------
     _i("/provenance@bankc_version", "str", (), "", "bankc version that wrote the file", digest=False),
@@ -184,10 +188,13 @@ LAYOUT: tuple[Item, ...] = (
     _i("/controllers/R", "f8", ("Mr", 3, 3), "mixed", "stage input weight R", field="R"),
     _i("/controllers/P", "f8", ("Mr", 6, 6), "mixed", "terminal weight P", field="P"),
     _i("/controllers/Phi", "f8", ("Mr", "6N", 6), "1", "free response: X = Phi e0 + Gamma U", field="Phi"),
-    _i("/controllers/Gamma", "f8", ("Mr", "6N", "3N"), "mixed", "forced response", field="Gamma"),
-    _i("/controllers/H", "f8", ("Mr", "3N", "3N"), "mixed", "QP Hessian Gamma' Qbar Gamma + Rbar (SPD)", field="H"),
-    _i("/controllers/F", "f8", ("Mr", "3N", 6), "mixed", "QP linear term q = F e0", field="F"),
+    _i("/controllers/Gamma", "f8", ("Mr", "6N", "3NB"), "mixed", "forced response of the free moves (Gamma T)", field="Gamma"),
+    _i("/controllers/H", "f8", ("Mr", "3NB", "3NB"), "mixed", "QP Hessian T' (Gamma' Qbar Gamma + Rbar) T (SPD)", field="H"),
+    _i("/controllers/F", "f8", ("Mr", "3NB", 6), "mixed", "QP linear term q = F e0", field="F"),
     _i("/controllers/K0", "f8", ("Mr", 3, 6), "mixed", "unconstrained first-move gain u0 = K0 e0", field="K0"),
+    _i("/controllers/move_blocks", "i8", ("NB",), "",
+       "lengths of the blocks over which the N moves are held constant (they add up to N); "
+       "absent: every move free (NB = N)", required=False, field="move_blocks"),
     _i("/controllers/u_min", "f8", (3,), "N*m", "lower torque bound (outer box of the input rows)", field="u_min"),
     _i("/controllers/u_max", "f8", (3,), "N*m", "upper torque bound (outer box of the input rows)", field="u_max"),
     _i("/controllers/input_rows", "f8", ("ni", 3), "1",
@@ -208,7 +215,8 @@ LAYOUT: tuple[Item, ...] = (
     _i("/controllers/health_own_time_constant", "f8", ("Mr",), "s", "slowest time constant on its own model", field="health_own_time_constant"),
     # --- switching -----------------------------------------------------------------
     _i("/switching@lam", "f8", (), "1", "soft-switching lambda in [0, 1]", field="lam"),
-    _i("/switching@mode", "str", (), "", "'weights' (paper) or 'models' (also blends A, B)", field="mode"),
+    _i("/switching@mode", "str", (), "", "'weights' (paper), 'models' (also blends A, B) or 'moves' "
+       "(blends the two controllers' first moves)", field="mode"),
     _i("/switching/hysteresis", "f8", (), "rad", "selection hysteresis margin (0 = paper)", field="hysteresis"),
 )
 

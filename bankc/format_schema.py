@@ -30,7 +30,7 @@ __all__ = ["manifest", "json_schema", "SYMBOLS", "DTYPE_KINDS", "MANIFEST_MAX_EN
 
 
 #: Symbolic dimensions of :data:`LAYOUT`: the smallest value of each.
-SYMBOLS = {"M": 1, "K": 1, "S": 1, "Mr": 1, "N": 1, "n_roll": 0, "n_pitch": 0, "ni": 0, "nc": 0,
+SYMBOLS = {"M": 1, "K": 1, "S": 1, "Mr": 1, "N": 1, "NB": 1, "n_roll": 0, "n_pitch": 0, "ni": 0, "nc": 0,
            "n_pivots": 1}
 
 #: Layout kind -> the manifest dtype kinds a reader accepts for it (integers widen to f8).
@@ -211,7 +211,8 @@ def _attributes(path: str, obj, out: dict, h5py) -> None:
 def _dim_schema(sym) -> dict:
     if isinstance(sym, int):
         return {"const": sym}
-    coef, name = (int(sym[:-1]), sym[-1]) if sym[0].isdigit() else (1, sym)
+    name = sym.lstrip("0123456789")
+    coef = int(sym[:len(sym) - len(name)] or 1)
     d = {"description": sym, "type": "integer", "minimum": coef * SYMBOLS[name]}
     if coef > 1:
         d["multipleOf"] = coef

@@ -18,6 +18,17 @@ and eq. 8 becomes, up to the constant e_0' Q e_0 and a factor 2,
 with Qbar = blkdiag(Q_1, ..., Q_{N-1}, P) (the last block is the terminal weight) and
 Rbar = blkdiag(R_0, ..., R_{N-1}). The unconstrained first move is u_0 = K0 e_0 with
 K0 = -(H^-1 F)[:3]; the closed loop of that law on a model (A, B) is A + B K0.
+
+**Move blocking** (MATLAB MPC's blocked control horizon): the N moves are held constant
+over nb blocks of lengths l_0 + ... + l_{nb-1} = N, U = T V with V = [v_0; ...; v_{nb-1}]
+(3 nb) and T = :func:`blocking_matrix` (3N, 3nb) repeating v_b over its block. The
+prediction keeps all N stages (Gamma T), the QP has 3 nb variables, and every constraint on
+u_i is one constraint on the v_b that holds it::
+
+    H = T' (Gamma' Qbar Gamma + Rbar) T,   F = T' Gamma' Qbar Phi.
+
+The first block starts at stage 0, so u_0 = v_0 and K0 = -(H^-1 F)[:3] as above. No
+blocking (every l_b = 1) is T = I.
 """
 
 from __future__ import annotations
@@ -28,7 +39,8 @@ import numpy as np
 
 from bankc.format import NU, NX
 
-__all__ = ["Condenser", "condense_lti", "first_move_gain", "closed_loop_health", "time_constant"]
+__all__ = ["Condenser", "blocking_matrix", "stage_blocks", "check_blocks", "condense_lti",
+           "first_move_gain", "full_gain", "closed_loop_health", "time_constant"]
 
 
 def _diagonal_blocks(M: np.ndarray, b: int) -> np.ndarray:
@@ -36,6 +48,36 @@ def _diagonal_blocks(M: np.ndarray, b: int) -> np.ndarray:
     rs, cs = M.strides
     n = M.shape[0] // b
     return np.lib.stride_tricks.as_strided(M, shape=(n, b, b), strides=(b * (rs + cs), rs, cs))
+
+
+def check_blocks(blocks, horizon: int) -> tuple[int, ...]:
+    """The move blocks as a tuple of ints >= 1 summing to ``horizon`` (None: every move free).
+
+    Raises
+    ------
+    ValueError
+        Blocks that are not positive integers or do not add up to the horizon.
+    """
+    N = int(horizon)
+    if blocks is None:
+        return (1,) * N
+    out = tuple(int(b) for b in blocks)
+    if not out or any(b < 1 or b != v for b, v in zip(out, blocks)) or sum(out) != N:
+        raise ValueError(f"move blocks must be integers >= 1 adding up to the horizon {N}, "
+                         f"got {list(blocks)}")
+    return out
+
+
+def stage_blocks(blocks) -> np.ndarray:
+    """Block index of every stage i = 0..N-1, shape (N,) int."""
+    return np.repeat(np.arange(len(blocks)), blocks)
+
+
+def blocking_matrix(blocks) -> np.ndarray:
+    """T of U = T V: stage i's move is block ``stage_blocks(blocks)[i]``'s, shape (3N, 3nb)."""
+    S = np.zeros((sum(blocks), len(blocks)))
+    S[np.arange(S.shape[0]), stage_blocks(blocks)] = 1.0
+    return np.kron(S, np.eye(NU))
 
 
 class Condenser:
@@ -54,14 +96,23 @@ class Condenser:
 
     Attributes
     ----------
+    blocks : tuple of int, optional
+        Move blocks (:func:`check_blocks`); None: every move free.
+
+    Attributes
+    ----------
     Phi : ndarray, shape (6N, 6)
     Gamma : ndarray, shape (6N, 3N)
-    H : ndarray, shape (3N, 3N)
-    F : ndarray, shape (3N, 6)
+        Of the N moves (unblocked); :meth:`blocked_gamma` is Gamma T.
+    H : ndarray, shape (3nb, 3nb)
+    F : ndarray, shape (3nb, 6)
     """
 
-    def __init__(self, horizon: int):
+    def __init__(self, horizon: int, blocks=None):
         N = self.N = int(horizon)
+        self.blocks = check_blocks(blocks, N)
+        self.T = None if len(self.blocks) == N else blocking_matrix(self.blocks)
+        nv = NU * len(self.blocks)
         self.Phi = np.zeros((NX * N, NX))
         self.Gamma = np.zeros((NX * N, NU * N))
         # block views, made once (contiguous rows: products write into them directly)
@@ -70,8 +121,8 @@ class Condenser:
         self._B_blocks = [self.Gamma[NX * i:NX * (i + 1), NU * i:NU * (i + 1)] for i in range(N)]
         self.Qbar = np.zeros((NX * N, NX * N))
         self.QG = np.zeros((NX * N, NU * N))
-        self.H = np.zeros((NU * N, NU * N))
-        self.F = np.zeros((NU * N, NX))
+        self.H = np.zeros((nv, nv))
+        self.F = np.zeros((nv, NX))
         self.Rbar = np.zeros((NU * N, NU * N))
         # the diagonal blocks as (N, n, n) views: written in place, nothing allocated per call
         self._Qbar_diag = _diagonal_blocks(self.Qbar, NX)
@@ -112,12 +163,22 @@ class Condenser:
         np.copyto(self._Qbar_diag, Q_seq)
         np.copyto(self._Rbar_diag, R_seq)
         np.dot(self.Qbar, Gamma, out=self.QG)
-        np.dot(Gamma.T, self.QG, out=self.H)
-        np.add(self.H, self.Rbar, out=self.H)
-        np.dot(self.QG.T, Phi, out=self.F)
+        if self.T is None:
+            np.dot(Gamma.T, self.QG, out=self.H)
+            np.add(self.H, self.Rbar, out=self.H)
+            np.dot(self.QG.T, Phi, out=self.F)
+        else:  # H = T' (Gamma' Qbar Gamma + Rbar) T, F = T' Gamma' Qbar Phi
+            T = self.T
+            self.H[...] = T.T @ (Gamma.T @ self.QG + self.Rbar) @ T
+            self.F[...] = T.T @ (self.QG.T @ Phi)
+
+    def blocked_gamma(self, Gamma: np.ndarray | None = None) -> np.ndarray:
+        """Gamma T, shape (6N, 3nb): the forced response of the blocked moves."""
+        Gamma = self.Gamma if Gamma is None else Gamma
+        return Gamma if self.T is None else Gamma @ self.T
 
 
-def condense_lti(A, B, Q, R, P, horizon: int):
+def condense_lti(A, B, Q, R, P, horizon: int, blocks=None):
     """Condensed matrices of one time-invariant controller (fresh arrays; H symmetrized).
 
     Parameters
@@ -125,20 +186,22 @@ def condense_lti(A, B, Q, R, P, horizon: int):
     A, B : ndarray, shapes (6, 6), (6, 3)
     Q, R, P : ndarray, shapes (6, 6), (3, 3), (6, 6)
     horizon : int
+    blocks : sequence of int, optional
+        Move blocks (:func:`check_blocks`); None: every move free (nb = N).
 
     Returns
     -------
     Phi, Gamma, H, F : ndarray
-        Shapes (6N, 6), (6N, 3N), (3N, 3N), (3N, 6).
+        Shapes (6N, 6), (6N, 3nb) (the blocked Gamma T), (3nb, 3nb), (3nb, 6).
     """
     N = int(horizon)
-    c = Condenser(N)
+    c = Condenser(N, blocks)
     c.models(np.broadcast_to(A, (N, NX, NX)), np.broadcast_to(B, (N, NX, NU)))
     Qs = np.empty((N, NX, NX))
     Qs[:] = Q
     Qs[-1] = P
     c.weights(Qs, np.broadcast_to(R, (N, NU, NU)))
-    return c.Phi.copy(), c.Gamma.copy(), 0.5 * (c.H + c.H.T), c.F.copy()
+    return c.Phi.copy(), c.blocked_gamma().copy(), 0.5 * (c.H + c.H.T), c.F.copy()
 
 
 def first_move_gain(H: np.ndarray, F: np.ndarray) -> np.ndarray:
@@ -150,6 +213,17 @@ def first_move_gain(H: np.ndarray, F: np.ndarray) -> np.ndarray:
         H is singular.
     """
     return -np.linalg.solve(H, F)[:NU]
+
+
+def full_gain(H: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """K = -H^-1 F of the unconstrained plan U_free = K e_0, shape (3nb, 6) (K0 = K[:3]).
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        H is singular.
+    """
+    return -np.linalg.solve(H, F)
 
 
 def time_constant(rho: float, Ts: float) -> float:

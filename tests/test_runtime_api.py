@@ -17,14 +17,17 @@ from bankc.runtime import LMPC, MMPC, Status, StepResult, hover_controller
 from helpers.banks import bank_values, make_bank
 
 PUBLIC = {
-    "bankc.runtime": ["Bank", "BankVersionWarning", "CLARABEL_STATUS", "DAQP_STATUS", "LMPC", "MMPC",
-                      "Status", "StepResult", "alpha_schedule", "hover_controller", "load_bank"],
+    "bankc.runtime": ["ACTIVESET_STATUS", "Bank", "BankVersionWarning", "CLARABEL_STATUS", "DAQP_STATUS",
+                      "LMPC", "MMPC", "Status", "StepResult", "alpha_schedule", "hover_controller",
+                      "load_bank"],
     "bankc.runtime.read": ["Bank", "load_bank", "BankVersionWarning", "MAX_DATASET_BYTES",
                            "MAX_TOTAL_BYTES", "MAX_DEPTH", "MAX_OBJECTS", "SWITCHING_MODES"],
     "bankc.runtime.selector": ["Selector"],
-    "bankc.runtime.softswitch": ["alpha_schedule", "SoftSwitch"],
-    "bankc.runtime.qp": ["DAQP_STATUS", "CLARABEL_STATUS", "DaqpQP",
+    "bankc.runtime.softswitch": ["alpha_schedule", "SoftSwitch", "FirstMoveSwitch"],
+    "bankc.runtime.qp": ["ACTIVESET_STATUS", "DAQP_STATUS", "CLARABEL_STATUS", "BankcQP", "DaqpQP",
                          "ClarabelQP", "make_qp", "SOLVERS"],
+    "bankc.runtime.activeset": ["ActiveSetQP", "ACTIVESET_STATUS", "DEFAULT_SETTINGS", "SINGLE_SETTINGS",
+                                "EXIT_OPTIMAL", "EXIT_INFEASIBLE", "EXIT_ITERLIMIT", "EXIT_NUMERICAL"],
     "bankc.runtime.controller": ["MMPC", "LMPC", "StepResult", "hover_controller"],
     "bankc.runtime.trust": ["trusted_keys", "fingerprint", "verify_signature", "key_file"],
     "bankc.runtime.workspace": ["Settings", "ControllerWorkspace", "BlendWorkspace", "StepState",
@@ -110,14 +113,14 @@ def test_bank_type_is_checked():
         MMPC({"not": "a bank"})
 
 
-@pytest.mark.parametrize("mode", ["weights", "models"])
-def test_step_allocates_no_matrices(mode):
-    """Steady state and switch steps: the peak of new memory per step is what DAQP's result
-    copies (x and the duals of 15 bounds + 20 rotor rows + 5 state rows), the torque, the
-    result tuple and the switch record take (~2.5 kB when a switch starts). Building one
-    15 x 15 matrix (1.8 kB) on top of that would exceed 3 kB."""
-    bank = make_bank(mode=mode, Q_scale=[1.0, 2.0, 1.0, 2.0, 1.0, 2.0, 1.0, 2.0, 1.0],
-                     pitch_bounds=(-1.2, 1.2), mixer=True)  # state rows and rotor rows
+@pytest.mark.parametrize("mode,q_scale", [("weights", None), ("moves", [1.0, 2.0, 1.0, 2.0, 1.0, 2.0, 1.0, 2.0, 1.0])])
+def test_step_allocates_no_matrices(mode, q_scale):
+    """Steady state and switch steps: the peak of new memory per step is what the solver's
+    vectors (15 variables, 40 rows), the torque and the result tuple take. Building one
+    15 x 15 matrix (1.8 kB) on top of that would exceed 3 kB. (Mode "weights" with the
+    same weights everywhere solves the target's own QP; the paper's blended QPs, mode
+    "models" or per-controller weights, condense and factorize anew in every switch step.)"""
+    bank = make_bank(mode=mode, Q_scale=q_scale, pitch_bounds=(-1.2, 1.2), mixer=True)  # state, rotor rows
     ctl = MMPC(bank)
     xs = [np.array([-3.0 + 0.05 * k, 0.1, 0.0, 0.1, 0.0, 0.0]) for k in range(200)]
     ref = np.zeros(3)

@@ -10,10 +10,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bankc.errors import BankcTypeError, ShapeError
-from bankc.runtime import CLARABEL_STATUS, DAQP_STATUS, MMPC, Status, load_bank
+from bankc.runtime import ACTIVESET_STATUS, CLARABEL_STATUS, DAQP_STATUS, MMPC, Status, load_bank
 
 from helpers.banks import N, make_bank
-from helpers.solvers import FlakyClarabel, FlakyDaqp
+from helpers.solvers import FlakyBankc, FlakyClarabel, FlakyDaqp
 
 BANK = make_bank()
 REF = np.array([0.05, 0.02, 0.0])
@@ -28,6 +28,8 @@ def inject(ctl, codes):
     for qp in (w.qp for w in ctl.workspaces):
         if ctl.solver == "daqp":
             qp.model = FlakyDaqp(qp.model, codes)
+        elif ctl.solver == "bankc":
+            qp.solver = FlakyBankc(qp.solver, codes)
         else:
             qp._solver = FlakyClarabel(qp._solver, codes)
 
@@ -43,11 +45,13 @@ def error_state(x, ref):
     return e
 
 
+BANKC_FAILURES = [code for code, (_, st_) in ACTIVESET_STATUS.items() if st_ is not Status.OK] + [-99]
 DAQP_FAILURES = [code for code, (_, st_) in DAQP_STATUS.items() if st_ is not Status.OK] + [-99]
 CLARABEL_FAILURES = [n for n, st_ in CLARABEL_STATUS.items() if st_ is not Status.OK] + ["Weird"]
 
 
-@pytest.mark.parametrize("solver,code", [("daqp", c) for c in DAQP_FAILURES]
+@pytest.mark.parametrize("solver,code", [("bankc", c) for c in BANKC_FAILURES]
+                         + [("daqp", c) for c in DAQP_FAILURES]
                          + [("clarabel", n) for n in CLARABEL_FAILURES])
 def test_every_exit_code_falls_back_to_the_plan_and_the_next_solve_recovers(solver, code):
     ctl, truth = MMPC(BANK, solver=solver), MMPC(BANK, solver=solver)
@@ -60,11 +64,12 @@ def test_every_exit_code_falls_back_to_the_plan_and_the_next_solve_recovers(solv
     t1 = truth.step(x_at(1), REF)
     assert r1.status is Status.FALLBACK_PLAN
     np.testing.assert_array_equal(r1.u, clip(plan[3:6]))  # the shifted previous plan
-    if solver == "daqp":
-        assert r1.solver_status == (DAQP_STATUS[code][0] if code in DAQP_STATUS else f"EXIT_UNKNOWN({code})")
+    if solver in ("bankc", "daqp"):
+        table = ACTIVESET_STATUS if solver == "bankc" else DAQP_STATUS
+        assert r1.solver_status == (table[code][0] if code in table else f"EXIT_UNKNOWN({code})")
     else:
         assert r1.solver_status == code
-    tol = 1e-9 if solver == "daqp" else 1e-7  # an interior point stops near the optimum
+    tol = 1e-7 if solver == "clarabel" else 1e-9  # an interior point stops near the optimum
     for k in range(2, 6):  # recovered: the same torques as a controller that never failed
         r, t = ctl.step(x_at(k), REF), truth.step(x_at(k), REF)
         assert r.status is Status.OK
@@ -111,7 +116,7 @@ def test_failure_during_a_blended_switch_recovers_too():
     for x in (xa, xa):
         ctl.step(x, REF)
         truth.step(x, REF)
-    ctl.blend.qp.model = FlakyDaqp(ctl.blend.qp.model, [-5])
+    ctl.blend.qp.solver = FlakyBankc(ctl.blend.qp.solver, [-9])
     r = ctl.step(xb, REF)
     truth.step(xb, REF)
     assert r.switching and r.status is Status.FALLBACK_PLAN
@@ -142,8 +147,10 @@ def test_real_infeasible_state_bound_falls_back_and_a_feasible_state_recovers():
 
 
 def test_unknown_settings_are_errors():
-    with pytest.raises(TypeError, match="unknown DAQP settings"):
+    with pytest.raises(TypeError, match="unknown bankc QP settings"):
         MMPC(BANK, solver_settings={"iter_limt": 3})
+    with pytest.raises(TypeError, match="unknown DAQP settings"):
+        MMPC(BANK, solver="daqp", solver_settings={"iter_limt": 3})
     with pytest.raises(TypeError, match="unknown Clarabel setting"):
         MMPC(BANK, solver="clarabel", solver_settings={"max_itr": 3})
     with pytest.raises(ValueError, match="unknown solver"):
@@ -248,11 +255,11 @@ def _big(k):
     return np.array([0.4 * math.sin(0.1 * k), 0.03, 0.5, 2.0 - 0.3 * k, -1.5, 1.0 + 0.2 * k])
 
 
-@pytest.mark.parametrize("solver", ["daqp", "clarabel"])
+@pytest.mark.parametrize("solver", ["bankc", "daqp", "clarabel"])
 def test_fallbacks_keep_the_rotor_rows(solver):
     """The shifted plan, and the gain clip(K0 e0) scaled toward 0 into the rows."""
     bank = MIXER
-    code = DAQP_FAILURES[0] if solver == "daqp" else CLARABEL_FAILURES[0]
+    code = {"bankc": BANKC_FAILURES, "daqp": DAQP_FAILURES, "clarabel": CLARABEL_FAILURES}[solver][0]
     ctl = MMPC(bank, solver=solver)
     r0 = ctl.step(_big(0), REF)
     assert r0.status is Status.OK and rows_hold(bank, r0.u)

@@ -26,6 +26,9 @@ from helpers.banks import bank_values
 from helpers.configs import default_config, dump_toml, with_overrides
 from helpers.h5 import read_bank_h5
 
+#: A minor version one above the one this reader writes.
+NEWER = f"{fmt.SUPPORTED_MAJOR}.{int(fmt.FORMAT_VERSION.split('.')[1]) + 1}"
+
 SMALL = dump_toml(with_overrides(default_config(), {
     "envelope.roll_count": 4, "envelope.pitch_count": 3, "gap.solver": "hamiltonian"}))
 
@@ -157,14 +160,14 @@ def test_digested_items_are_listed_in_the_file(built):
 def test_newer_minor_with_an_extra_digested_item_loads(bank_file):
     gain = np.array([1.0, 2.5, -3.0])
     with h5py.File(bank_file, "r+") as f:
-        f.attrs[fmt.ATTR_VERSION] = "1.3"
+        f.attrs[fmt.ATTR_VERSION] = NEWER
         ds = f.create_dataset("/future/gain", data=gain, chunks=gain.shape, fletcher32=True)
         ds.attrs["units"] = "1"
         f["/future"].attrs["mode"] = "fast"
     digest = _redigest(bank_file, {"/future/gain": gain, "/future@mode": "fast"})
-    with pytest.warns(BankVersionWarning, match="1.3 is newer"):
+    with pytest.warns(BankVersionWarning, match=f"{NEWER} is newer"):
         bank = load_bank(bank_file)
-    assert bank.content_digest == digest and bank.format_version == "1.3"
+    assert bank.content_digest == digest and bank.format_version == NEWER
     for i, change in enumerate((lambda f: f["/future/gain"].__setitem__(0, 1.5),
                                 lambda f: f["/future"].attrs.__setitem__("mode", "slow"))):
         tampered = shutil.copyfile(bank_file, bank_file.with_name(f"tampered{i}.h5"))

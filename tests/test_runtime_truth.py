@@ -196,19 +196,17 @@ def test_rotor_limited_u_equals_eq8_in_rotor_speeds_and_keeps_the_rows():
     assert row_active > 50 and interior > 50 and unknown < 100
 
 
-@pytest.mark.parametrize("in_place", [True, False], ids=["bounds-in-place", "bounds-passed"])
-def test_thrust_aware_u_equals_eq8_at_the_commanded_thrust(in_place, monkeypatch):
+@pytest.mark.parametrize("solver", ["bankc", "daqp"])
+def test_thrust_aware_u_equals_eq8_at_the_commanded_thrust(solver):
     """A format 1.2 bank ("rotor" input limits): for a thrust drawn anew every step, the
     runtime's torque is the first move of eq. 8-9 written in the rotor speeds at that
-    thrust (cvxpy + Clarabel, the thrust an equality on the rotor speeds), whether DAQP
-    reads the moved bounds in place or gets them passed (both runtime paths)."""
+    thrust (cvxpy + Clarabel, the thrust an equality on the rotor speeds), with bankc's
+    solver and with DAQP."""
     from bankc.quadrotor import Rotors
 
     bank = make_bank(mixer=True, thrust_aware=True)
     assert bank.input_limits == "rotor"
-    ctl = MMPC(bank)
-    for w in ctl.workspaces:
-        monkeypatch.setattr(w.qp, "push_bounds", not in_place)
+    ctl = MMPC(bank, solver=solver)
     rotors = Rotors.of(bank)
     probs = {}
     rng = np.random.default_rng(2026)

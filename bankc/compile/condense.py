@@ -36,10 +36,11 @@ _CONTROLLERS_DOC = """The condensed MPC of every representative (shapes: Mr cont
     A, B : (Mr, 6, 6), (Mr, 6, 3)
     Q, R, P : (Mr, 6, 6), (Mr, 3, 3), (Mr, 6, 6)
     Phi : (Mr, 6N, 6)
-    Gamma : (Mr, 6N, 3N)
-    H : (Mr, 3N, 3N), symmetric positive definite
-    F : (Mr, 3N, 6)
+    Gamma : (Mr, 6N, 3NB), the forced response of the free moves
+    H : (Mr, 3NB, 3NB), symmetric positive definite
+    F : (Mr, 3NB, 6)
     K0 : (Mr, 3, 6)
+    move_blocks : (NB,) int, or None (every move free)
     u_min, u_max : (3,) N*m
     input_rows : (ni, 3), unit rows
     input_min, input_max : (ni,) N*m
@@ -77,9 +78,9 @@ def terminal_weight(A, B, Q, R, P) -> np.ndarray:
     return np.asarray(P, dtype=float)
 
 
-def _qp(A, B, Q, R, P, N):
+def _qp(A, B, Q, R, P, N, blocks=None):
     """Phi, Gamma, H, F (:func:`bankc.mpc.condense_lti`) and K0 of one controller."""
-    Phi, Gamma, H, F = condense_lti(A, B, Q, R, P, N)
+    Phi, Gamma, H, F = condense_lti(A, B, Q, R, P, N, blocks)
     try:
         np.linalg.cholesky(H)
     except np.linalg.LinAlgError:
@@ -88,7 +89,8 @@ def _qp(A, B, Q, R, P, N):
 
 
 def slowdown_mask(models_A: np.ndarray, models_B: np.ndarray, n_scenarios: int, factor: float, *,
-                  horizon: int, Q: np.ndarray, R: np.ndarray, P, sample_time: float) -> np.ndarray:
+                  horizon: int, Q: np.ndarray, R: np.ndarray, P, sample_time: float,
+                  move_blocks=None) -> np.ndarray:
     """Which model's controller may serve which grid point, by closed-loop quality.
 
     For every model j, K0_j is the first-move gain of its own MPC. Model j may serve grid
@@ -104,7 +106,7 @@ def slowdown_mask(models_A: np.ndarray, models_B: np.ndarray, n_scenarios: int, 
         S.
     factor : float
         >= 1.
-    horizon, Q, R, P, sample_time
+    horizon, Q, R, P, sample_time, move_blocks
         As in :func:`condense`.
 
     Returns
@@ -113,7 +115,7 @@ def slowdown_mask(models_A: np.ndarray, models_B: np.ndarray, n_scenarios: int, 
     """
     K = models_A.shape[0]
     S = int(n_scenarios)
-    K0 = np.array([_qp(A, B, Q, R, terminal_weight(A, B, Q, R, P), horizon)[4]
+    K0 = np.array([_qp(A, B, Q, R, terminal_weight(A, B, Q, R, P), horizon, move_blocks)[4]
                    for A, B in zip(models_A, models_B)])
     # closed loops of every model k under every gain j, eigenvalues batched over blocks of k
     rho = np.empty((K, K))
@@ -154,7 +156,7 @@ def condense(models_A: np.ndarray, models_B: np.ndarray, representatives: np.nda
              u_max: np.ndarray, sample_time: float, roll_bounds: tuple | None = None,
              pitch_bounds: tuple | None = None, input_rows: np.ndarray | None = None,
              input_min: np.ndarray | None = None, input_max: np.ndarray | None = None,
-             n_scenarios: int = 1) -> Controllers:
+             n_scenarios: int = 1, move_blocks=None) -> Controllers:
     """Condensed QP matrices and health figures of every representative.
 
     Parameters
@@ -183,6 +185,9 @@ def condense(models_A: np.ndarray, models_B: np.ndarray, representatives: np.nda
         scale a torque toward 0 to enter the polytope).
     n_scenarios : int
         S.
+    move_blocks : sequence of int, optional
+        Lengths of the blocks of constant moves, adding up to N (:mod:`bankc.mpc`); None:
+        every move free.
 
     Returns
     -------
@@ -197,7 +202,7 @@ def condense(models_A: np.ndarray, models_B: np.ndarray, representatives: np.nda
     """
     G, g_lo, g_hi = _input_rows(input_rows, input_min, input_max)
     reps = np.asarray(representatives)
-    mats = _controller_matrices(models_A, models_B, reps, horizon, Q, R, P)
+    mats = _controller_matrices(models_A, models_B, reps, horizon, Q, R, P, move_blocks)
     rho, tau, own = _health(models_A, models_B, reps, assignment, mats["K0"], sample_time,
                             int(n_scenarios))
     rows, lo, hi = _state_bounds(horizon, roll_bounds, pitch_bounds)
@@ -205,17 +210,18 @@ def condense(models_A: np.ndarray, models_B: np.ndarray, representatives: np.nda
     return Controllers(**mats, u_min=-u_max, u_max=u_max.copy(), input_rows=G, input_min=g_lo,
                        input_max=g_hi, state_rows=rows, state_min=lo, state_max=hi,
                        horizon=int(horizon), health_spectral_radius=rho, health_time_constant=tau,
-                       health_own_time_constant=own)
+                       health_own_time_constant=own,
+                       move_blocks=None if move_blocks is None else np.array(move_blocks, dtype=np.int64))
 
 
-def _controller_matrices(models_A, models_B, reps, N: int, Q, R, P) -> dict:
+def _controller_matrices(models_A, models_B, reps, N: int, Q, R, P, blocks=None) -> dict:
     """A, B, Q, R, P (the DARE's for "dare"), Phi, Gamma, H, F, K0 of every controller,
     stacked: ``{name: ndarray (Mr, ...)}``."""
     out = {k: [] for k in ("A", "B", "Q", "R", "P", "Phi", "Gamma", "H", "F", "K0")}
     for j in reps:
         A, B = models_A[j], models_B[j]
         Pc = terminal_weight(A, B, Q, R, P)
-        Phi, Gamma, H, F, K0 = _qp(A, B, Q, R, Pc, N)
+        Phi, Gamma, H, F, K0 = _qp(A, B, Q, R, Pc, N, blocks)
         for k, v in zip(out, (A, B, Q, R, Pc, Phi, Gamma, H, F, K0)):
             out[k].append(v)
     return {k: np.array(v) for k, v in out.items()}

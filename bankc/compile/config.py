@@ -286,6 +286,9 @@ class MpcConfig:
         Tilt priority: the yaw-angle error is weighted by ``yaw_weight`` (its quadratic
         weight in Q and an explicit P by ``yaw_weight**2``), as PX4 scales the yaw error by
         MC_YAW_WEIGHT: yaw does not move the thrust vector. 1: the weights as written.
+    move_blocks : tuple of int or None
+        Lengths of the blocks over which the N moves are held constant (they add up to N;
+        :mod:`bankc.mpc`); None: every move free.
     """
 
     horizon: int = 5
@@ -295,6 +298,7 @@ class MpcConfig:
     roll_bounds_deg: tuple | None = None
     pitch_bounds_deg: tuple | None = None
     yaw_weight: float = 1.0
+    move_blocks: tuple | None = None
 
     @property
     def Q_weighted(self) -> np.ndarray:

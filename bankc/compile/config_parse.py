@@ -31,7 +31,7 @@ from bankc.compile.config import (
     config_schema,
 )
 from bankc.errors import ConfigError
-from bankc.format import LAM_RANGE, MIN_GRID_SPACING
+from bankc.format import LAM_RANGE, MIN_GRID_SPACING, SWITCHING_MODES
 
 __all__ = ["check_schema", "build_config"]
 
@@ -178,6 +178,14 @@ def _mpc(m: dict) -> MpcConfig:
         raise ConfigError("mpc.yaw_weight", f"must lie in (0, 1] (1 = the weights as written), got {yw!r}")
     if isinstance(P, str):
         _dare_detectable(Q, yw)
+    blocks = m.get("move_blocks")
+    if blocks is not None:
+        if (not isinstance(blocks, list) or not blocks
+                or any(isinstance(b, bool) or not isinstance(b, int) or b < 1 for b in blocks)
+                or sum(blocks) != horizon):
+            raise ConfigError("mpc.move_blocks", "must be a list of integers >= 1 adding up to "
+                              f"mpc.horizon = {horizon}, got {blocks!r}")
+        blocks = tuple(blocks)
     return MpcConfig(
         horizon=horizon,
         Q=Q,
@@ -186,6 +194,7 @@ def _mpc(m: dict) -> MpcConfig:
         roll_bounds_deg=None if rb is None else checks.closed_range("mpc.roll_bounds_deg", rb, -180.0, 180.0),
         pitch_bounds_deg=None if pb is None else checks.pitch_range("mpc.pitch_bounds_deg", pb),
         yaw_weight=yw,
+        move_blocks=blocks,
     )
 
 
@@ -212,7 +221,10 @@ def _switching(s: dict) -> SwitchingConfig:
     hyst = checks.finite("switching.hysteresis_deg", s.get("hysteresis_deg", 0.0))
     if not 0.0 <= hyst < 90.0:
         raise ConfigError("switching.hysteresis_deg", f"must lie in [0, 90) degrees, got {hyst!r}")
-    return SwitchingConfig(lam=lam, mode=s.get("mode", "models"), hysteresis_deg=hyst)
+    mode = s.get("mode", "models")
+    if mode not in SWITCHING_MODES:
+        raise ConfigError("switching.mode", f"must be one of {', '.join(SWITCHING_MODES)}, got {mode!r}")
+    return SwitchingConfig(lam=lam, mode=mode, hysteresis_deg=hyst)
 
 
 def _reduction(r: dict, envelope: EnvelopeConfig) -> ReductionConfig:

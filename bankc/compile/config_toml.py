@@ -50,6 +50,8 @@ def config_tables(cfg) -> dict:
     if m.pitch_bounds_deg is not None:
         mpc["pitch_bounds_deg"] = [float(x) for x in m.pitch_bounds_deg]
     mpc["yaw_weight"] = m.yaw_weight
+    if m.move_blocks is not None:  # only when set: the canonical text of older configs is unchanged
+        mpc["move_blocks"] = [int(b) for b in m.move_blocks]
     r = cfg.reduction
     reduction = {"method": r.method, "time_limit_s": r.time_limit_s,
                  "pinned_deg": [[float(a), float(b)] for a, b in r.pinned_deg],

@@ -202,7 +202,7 @@ def reduction_rules(cfg: BuildConfig, env: Envelope, models: LinearModels) -> di
         mpc = cfg.mpc
         allowed = slowdown_mask(models.A, models.B, models.n_scenarios, r.max_slowdown,
                                 horizon=mpc.horizon, Q=mpc.Q_weighted, R=mpc.R, P=mpc.P_weighted,
-                                sample_time=cfg.sample_time)
+                                sample_time=cfg.sample_time, move_blocks=mpc.move_blocks)
     return dict(n_scenarios=models.n_scenarios, points_deg=ops_deg, time_limit=r.time_limit_s,
                 distance=attitude_distance(env.operating_points, env.operating_points, env.roll_periodic),
                 pinned=pinned, max_distance=float(np.deg2rad(r.max_distance_deg)), allowed=allowed)
@@ -250,7 +250,7 @@ def _condense(cfg: BuildConfig, models, red, S: int):
         u_max=u_max, sample_time=cfg.sample_time, n_scenarios=S,
         roll_bounds=None if mpc.roll_bounds_deg is None else tuple(np.deg2rad(mpc.roll_bounds_deg)),
         pitch_bounds=None if mpc.pitch_bounds_deg is None else tuple(np.deg2rad(mpc.pitch_bounds_deg)),
-        input_rows=rows, input_min=rows_min, input_max=rows_max,
+        input_rows=rows, input_min=rows_min, input_max=rows_max, move_blocks=mpc.move_blocks,
     )
 
 

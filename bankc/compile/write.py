@@ -168,6 +168,8 @@ def bank_values(*, config, envelope, models, gaps, reduction, controllers, prove
         "/switching@mode": config.switching.mode,
         "/switching/hysteresis": float(np.deg2rad(config.switching.hysteresis_deg)),
     }
+    if controllers.move_blocks is None:  # optional (1.3): absent means every move free
+        del vals["/controllers/move_blocks"]
     if reduction.n_scenarios > 1:
         vals["/envelope/scenarios"] = config.uncertainty.scenarios()
         vals["/reduction/representative_models"] = reduction.representatives

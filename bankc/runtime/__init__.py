@@ -1,5 +1,5 @@
-"""bankc.runtime: the flight side. Imports numpy, h5py and DAQP only (Clarabel when chosen,
-cryptography when ``load_bank(path, trust=...)`` checks a signature).
+"""bankc.runtime: the flight side. Imports numpy and h5py only (DAQP or Clarabel when chosen
+as the QP backend, cryptography when ``load_bank(path, trust=...)`` checks a signature).
 
 The chain, one module per stage::
 
@@ -12,8 +12,9 @@ The chain, one module per stage::
                                                    optional hysteresis, envelope flag
     softswitch.py  switch -> stage weights         alpha/beta schedule of section III-D,
                                                    overlapping switches folded
-    qp.py          QP workspace per controller     DAQP (warm start) or Clarabel; one table
-                                                   per backend onto Status
+    qp.py          QP workspace per controller     bankc's dual active set (activeset.py,
+                                                   the C export's too), DAQP or Clarabel;
+                                                   one table per backend onto Status
     controller.py  MMPC.step(x, x_ref, thrust) -> StepResult (torque, controller, status)
 
 A flight loop::
@@ -28,11 +29,12 @@ A flight loop::
 from bankc.errors import Status
 from bankc.runtime.bank import Bank
 from bankc.runtime.controller import LMPC, MMPC, StepResult, hover_controller
-from bankc.runtime.qp import CLARABEL_STATUS, DAQP_STATUS
+from bankc.runtime.qp import ACTIVESET_STATUS, CLARABEL_STATUS, DAQP_STATUS
 from bankc.runtime.read import BankVersionWarning, load_bank
 from bankc.runtime.softswitch import alpha_schedule
 
 __all__ = [
+    "ACTIVESET_STATUS",
     "Bank",
     "BankVersionWarning",
     "CLARABEL_STATUS",

@@ -39,7 +39,8 @@ _SCALARS = {"horizon": int, "lam": float, "sample_time": float, "hysteresis": fl
             "mass": float, "arm_length": float, "k_thrust": float, "k_torque": float,
             "rotor_speed_min": float, "rotor_speed_max": float}
 #: Values of optional items when a file has none (formats 1.0 / 1.1, or no scenarios).
-_DEFAULTS = {"input_limits": "fixed", "scenarios": None, "representative_models": None}
+_DEFAULTS = {"input_limits": "fixed", "scenarios": None, "representative_models": None,
+             "move_blocks": None}
 
 
 def _ro(a, dtype) -> np.ndarray:
@@ -89,10 +90,12 @@ class Bank(_LayoutFields):
         Prediction models: the models of the representatives.
     Q, R, P : ndarray, shapes (Mr, 6, 6), (Mr, 3, 3), (Mr, 6, 6)
         Stage, input and terminal weights.
-    Phi, Gamma, H, F : ndarray, shapes (Mr, 6N, 6), (Mr, 6N, 3N), (Mr, 3N, 3N), (Mr, 3N, 6)
-        The condensed QP of eq. 8-9 (:mod:`bankc.mpc`).
+    Phi, Gamma, H, F : ndarray, shapes (Mr, 6N, 6), (Mr, 6N, 3NB), (Mr, 3NB, 3NB), (Mr, 3NB, 6)
+        The condensed QP of eq. 8-9 (:mod:`bankc.mpc`) in the NB free moves.
     K0 : ndarray, shape (Mr, 3, 6)
         Unconstrained first move u0 = K0 e0.
+    move_blocks : ndarray of int, shape (NB,), or None
+        Lengths of the blocks of constant moves, adding up to N (None: every move free).
     u_min, u_max : ndarray, shape (3,)
         Torque box in N*m (contains 0).
     input_rows : ndarray, shape (ni, 3)
@@ -114,7 +117,7 @@ class Bank(_LayoutFields):
     lam : float
         Soft-switching lambda in [0, 1].
     mode : str
-        ``"weights"`` or ``"models"``.
+        ``"weights"``, ``"models"`` or ``"moves"``.
     hysteresis : float
         Selection hysteresis margin in rad (0 = the paper).
     file, format_version, content_digest : str
@@ -175,6 +178,16 @@ class Bank(_LayoutFields):
     def n_scenarios(self) -> int:
         """S."""
         return 1 if self.scenarios is None else self.scenarios.shape[0]
+
+    @property
+    def blocks(self) -> tuple:
+        """Move blocks as a tuple of NB lengths (N ones without blocking)."""
+        return (1,) * self.horizon if self.move_blocks is None else tuple(int(b) for b in self.move_blocks)
+
+    @property
+    def n_blocks(self) -> int:
+        """NB: the free moves of a plan (the QP has 3 NB variables)."""
+        return self.H.shape[1] // 3
 
     @property
     def rotors(self) -> Rotors:

@@ -76,14 +76,20 @@ def _sizes(b) -> dict:
     S = 1 if b.scenarios is None else (b.scenarios.shape[0] if b.scenarios.ndim == 2 else -1)
     one_d = {name: getattr(b, name).shape[0] if getattr(b, name).ndim >= 1 else -1
              for name in ("input_rows", "state_rows", "roll_values", "pitch_values")}
-    dims = {"M": M, "Mr": Mr, "N": N, "S": S, "K": M * S, "ni": one_d["input_rows"],
+    blocks = b.move_blocks
+    if blocks is not None and (blocks.ndim != 1 or blocks.size < 1 or np.any(blocks < 1)
+                               or int(blocks.sum()) != N):
+        b.bad("move_blocks", f"move blocks must be integers >= 1 adding up to the horizon {N}, "
+              f"got {blocks.tolist()}")
+    NB = N if blocks is None else int(blocks.size)
+    dims = {"M": M, "Mr": Mr, "N": N, "NB": NB, "S": S, "K": M * S, "ni": one_d["input_rows"],
             "nc": one_d["state_rows"], "n_roll": one_d["roll_values"], "n_pitch": one_d["pitch_values"]}
     over = beyond_caps(dims, b.envelope_kind)
     if over is not None:
         b.bad(over[0], f"size {over[1]} exceeds the cap {over[2]} (bankc.runtime.checks.CAPS)")
     for name, item in fmt.BY_FIELD.items():
         value = getattr(b, name)
-        if isinstance(value, np.ndarray):
+        if isinstance(value, np.ndarray) and name != "move_blocks":
             want = tuple(_dim(d, dims) for d in item.shape)
             if value.shape != want:
                 b.bad(name, f"wrong shape; expected {want} instead of {value.shape}")
@@ -102,7 +108,7 @@ def beyond_caps(dims: dict, envelope_kind: str):
                                ("A", Mr, CAPS["controllers"]), ("model_A", dims.get("K", 0), CAPS["models"]),
                                ("input_rows", dims.get("ni", 0), CAPS["input_rows"]),
                                ("state_rows", dims.get("nc", 0), 6 * max(N, 1)),
-                               ("H", Mr * (3 * N) ** 2, CAPS["qp_doubles"])):
+                               ("H", Mr * (3 * dims.get("NB", N)) ** 2, CAPS["qp_doubles"])):
         if value > limit:
             return name, value, limit
     return None
@@ -111,8 +117,8 @@ def beyond_caps(dims: dict, envelope_kind: str):
 def _dim(sym, dims: dict) -> int:
     if isinstance(sym, int):
         return sym
-    coef = int(sym[:-1]) if sym[0].isdigit() else 1
-    return coef * dims[sym.lstrip("0123456789")]
+    name = sym.lstrip("0123456789")
+    return int(sym[:len(sym) - len(name)] or 1) * dims[name]
 
 
 def _finite(b) -> None:
@@ -265,10 +271,11 @@ def _weights(b) -> None:
 
 
 def _condensed(b) -> None:
-    """H symmetric PD; Phi, Gamma, H, F, K0 the condensation of A, B, Q, R, P (bankc.mpc)."""
+    """H symmetric PD; Phi, Gamma, H, F, K0 the condensation of A, B, Q, R, P in the move
+    blocks (bankc.mpc)."""
     from bankc.mpc import condense_lti, first_move_gain
 
-    N = b.horizon
+    N, blocks = b.horizon, b.blocks
     for c in range(b.A.shape[0]):
         H = b.H[c]
         if np.abs(H - H.T).max() > _RTOL * np.abs(H).max():
@@ -277,7 +284,8 @@ def _condensed(b) -> None:
             np.linalg.cholesky(H)
         except np.linalg.LinAlgError:
             b.bad("H", f"H of controller {c} is not positive definite")
-        ref = dict(zip(("Phi", "Gamma", "H", "F"), condense_lti(b.A[c], b.B[c], b.Q[c], b.R[c], b.P[c], N)))
+        ref = dict(zip(("Phi", "Gamma", "H", "F"),
+                       condense_lti(b.A[c], b.B[c], b.Q[c], b.R[c], b.P[c], N, blocks)))
         ref["K0"] = first_move_gain(ref["H"], ref["F"])
         kappa = float(np.linalg.cond(ref["H"]))  # K0 is a solve with H: ~cond(H) eps apart
         if not np.abs(ref["H"]).max() <= MAX_HESSIAN:

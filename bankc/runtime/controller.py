@@ -2,12 +2,14 @@
 
 One step::
 
-    thrust   -> the rotor rows' bounds at that thrust (bankc.quadrotor) on every stage
+    thrust   -> the rotor rows' bounds at that thrust (bankc.quadrotor) on every block
     x, x_ref -> e0 = x - x_ref (angles wrapped to (-pi, pi])
              -> Selector: nearest operating point -> controller c      (selector.py)
-             -> SoftSwitch: stage weights while a switch is in progress (softswitch.py)
-             -> QP of c (or the blended QP) -> U, u = U[0:3]            (qp.py)
-             -> fallback when the solver fails                          (below)
+             -> switch schedule while a switch is in progress          (softswitch.py)
+             -> QP of c from its unconstrained plan V_free = K_c e0    (qp.py)
+                (mode "moves": and of the controller switched from, first moves blended;
+                 modes "weights"/"models": the blended QP)
+             -> V, u = V[0:3]; fallback when the solver fails          (below)
 
 Faults never raise (a wrong *shape* or *type* of x, x_ref is a programming error and
 does): every returned ``u`` is finite, inside [u_min, u_max] and satisfies the bank's
@@ -33,12 +35,14 @@ solved QP (rows violated at most by the solver's tolerance) changes u by that to
   always does. A thrust the rotors cannot produce (outside ``Rotors.thrust_range``, or
   not finite) is replaced by the nearest producible one (hover for a non-finite one),
   status ``THRUST_OUT_OF_RANGE`` when the solve succeeds.
-* solver failure (any code the tables in :mod:`bankc.runtime.qp` map to a fallback):
-  the remaining moves of the last solved plan, shifted (``u_j`` at j steps after the
-  solve, j = 1..N-1: at most N-1 steps), status ``FALLBACK_PLAN``; after that the
+* solver failure (any code the tables in :mod:`bankc.runtime.qp` map to a fallback, the
+  iteration cap included; in a switch of mode "moves", a failure of either QP):
+  the remaining moves of the last solved plan, shifted (the move of stage j at j steps
+  after the solve, j = 1..N-1: at most N-1 steps), status ``FALLBACK_PLAN``; after that the
   unconstrained gain of the active controller, ``clip(K0 e0)`` scaled toward 0 into the
-  input rows (the guard above), status ``FALLBACK_GAIN``. The failed workspace is reset
-  (cold, refreshed data) before its next solve, so a failure does not poison later steps.
+  input rows (the guard above), status ``FALLBACK_GAIN``. A warm-started backend's failed
+  workspace is reset before its next solve, so a failure does not poison later steps
+  (bankc's own solver keeps nothing from one solve to the next).
 """
 
 from __future__ import annotations
@@ -55,7 +59,7 @@ from bankc.quadrotor import wrap_angle
 from bankc.runtime.bank import Bank
 from bankc.runtime.read import load_bank
 from bankc.runtime.selector import Selector
-from bankc.runtime.softswitch import SoftSwitch
+from bankc.runtime.softswitch import FirstMoveSwitch, SoftSwitch
 from bankc.runtime.workspace import (
     BlendWorkspace,
     ControllerWorkspace,
@@ -88,11 +92,12 @@ class StepResult(NamedTuple):
         Active controller (the one representing the selected operating point; -1 when
         no valid state was ever seen).
     switching : bool
-        A soft switch is in progress (the QP blends controllers).
+        A soft switch is in progress (two controllers blend).
     status : Status
         See :class:`bankc.errors.Status`.
     iterations : int
-        Solver iterations (0 when no solve ran).
+        Solver iterations (both QPs' in a switch of mode "moves"; 0 when no solve ran or
+        the unconstrained plan was feasible).
     grid_point : int
         Selected operating point (-1 as for ``controller``).
     in_envelope : bool
@@ -135,31 +140,33 @@ class MMPC:
     ----------
     bank : Bank or str or os.PathLike
         A :class:`Bank`, or the path of a bank file (loaded with :func:`load_bank`).
-    solver : {"daqp", "clarabel"}
-        QP backend. One persistent workspace per controller (plus one for blended
-        QPs) is built here.
+    solver : {"bankc", "daqp", "clarabel"}
+        QP backend: bankc's own dual active-set solver (what the exported C runs), DAQP or
+        Clarabel. One workspace per controller (plus one for the paper's blended QPs).
     lam : float, optional
         Soft-switching lambda in [0, 1]; default: the bank's.
-    mode : {"weights", "models"}, optional
+    mode : {"weights", "models", "moves"}, optional
         Soft-switching mode; default: the bank's.
     hysteresis : float, optional
         Selection hysteresis in rad; default: the bank's.
     solver_settings : dict, optional
-        Backend settings (DAQP: ``daqp.Model().settings`` keys; Clarabel:
-        ``DefaultSettings`` attributes). Unknown keys raise.
+        Backend settings (bankc: ``primal_tol``, ``zero_tol``, ``iter_limit``; DAQP:
+        ``daqp.Model().settings`` keys; Clarabel: ``DefaultSettings`` attributes). Unknown
+        keys raise.
     backend : {"python", "c"}
         ``"c"``: the same step compiled from ``bankc export`` (needs cffi and a C
         compiler; see :class:`bankc.export.cbackend.CMMPC`).
 
     Notes
     -----
-    Soft switching (section III-D, :mod:`bankc.runtime.softswitch`): while a switch is in
-    progress the QP of the blended horizon is built into preallocated buffers and solved in
-    its own workspace. In mode "weights" only P, Q, R are blended and the prediction model
-    is the new controller's; when every controller has the same P, Q, R (the paper) that
-    QP is the new controller's own, so its workspace is used directly. In mode "models"
-    A, B are blended too. A switch that starts while another is in progress blends from
-    the blend in use (see the module).
+    Soft switching (:mod:`bankc.runtime.softswitch`): in mode "moves" a switch solves the
+    QPs of both controllers and blends their first moves with the first stage of the
+    paper's schedule. In the paper's modes the QP of the blended horizon is built and solved
+    in its own workspace: in mode "weights" only P, Q, R are blended and the prediction model
+    is the new controller's (when every controller has the same P, Q, R, that QP is the new
+    controller's own, so its workspace is used directly); in mode "models" A, B are blended
+    too. A switch that starts while another is in progress blends from the blend in use
+    (see the module).
 
     Attributes ``bank``, ``solver``, ``lam``, ``mode``, ``hysteresis``, ``horizon`` and
     ``n_controllers`` hold the configuration.
@@ -177,7 +184,7 @@ class MMPC:
             cls = CMMPC
         return super().__new__(cls)
 
-    def __init__(self, bank, *, solver: str = "daqp", lam: float | None = None,
+    def __init__(self, bank, *, solver: str = "bankc", lam: float | None = None,
                  mode: str | None = None, hysteresis: float | None = None,
                  solver_settings: dict | None = None, backend: str = "python"):
         if backend != "python":
@@ -186,12 +193,15 @@ class MMPC:
         lam, mode, hysteresis = check_options(bank, lam, mode, hysteresis)
         self.settings = st = Settings.of(bank, solver=solver, lam=lam, mode=mode, hysteresis=hysteresis)
         self._selector = Selector(bank, hysteresis)
-        self._switch = SoftSwitch(st.n_controllers, st.horizon, lam)
-        self._switch.compute_weights = st.blend
+        if mode == "moves":
+            self._switch = FirstMoveSwitch(st.horizon, lam)
+        else:
+            self._switch = SoftSwitch(st.n_controllers, st.horizon, lam)
+            self._switch.compute_weights = st.blend
         opts = dict(solver_settings or {})
         self.workspaces = [ControllerWorkspace.build(bank, c, st, opts) for c in range(st.n_controllers)]
         self.blend = BlendWorkspace(bank, st, self._switch.weights, opts) if st.blend else None
-        self.state = StepState.new(st.nc)
+        self.state = StepState.new(st)
 
     # --- configuration (the settings' values) ----------------------------------------------
     solver = property(lambda self: self.settings.solver, doc="QP backend.")
@@ -215,6 +225,7 @@ class MMPC:
         """Forget the past: no switch in progress, no plan, cold solver workspaces."""
         self.state.k = -1
         self.state.plan = None
+        self._restore_input_bounds()
         self._selector.reset()
         self._switch.reset()
         for w in self.workspaces:
@@ -271,15 +282,10 @@ class MMPC:
         # select (roll wrapped, pitch as given) and advance the switch schedule
         m, c, inside = self._selector.select(_PI - ((_PI - xl[0]) % _TWO_PI), xl[1])
         switching = self._switch.update(k, c)
-        if switching and st.blend:
-            qp, F, Phi_rows = self.blend.build_qp(c)
-        else:
-            w = self.workspaces[c]
-            qp, F, Phi_rows = w.qp, w.F, w.Phi_rows
         thrust_bad = False
         if thrust is None:
-            if qp.thrust is not None:
-                qp.set_input_bounds(None)
+            if ss.thrust is not None:
+                self._restore_input_bounds()
             guard = st.guard_stored
         else:
             t_lo, t_hi = st.thrust_range
@@ -290,31 +296,40 @@ class MMPC:
             if not st.thrust_aware:
                 guard = st.guard_stored
             else:
-                # Rotors.row_bound_values and qp.set_input_bounds(T, lo, hi), inlined: the call
-                # measured +0.07 us of the <= 1 us thrust budget (bench_runtime, tuned.h5)
-                if T != qp.thrust:
+                if T != ss.thrust:  # Rotors.row_bound_values, inlined
                     lpt, w_min, w_max, inv = st.thrust_rule
                     level = T * lpt
                     lo, hi = (w_min - level) * inv, (w_max - level) * inv
-                    qp.in_upper.fill(hi)
-                    qp.in_lower.fill(lo)
-                    qp.thrust, qp.bounds_changed = T, True
-                    qp.guard_rows = (lo, hi)
-                guard = None  # the rotor rows at T: one (lo, hi) for all four
-                rlo, rhi = qp.guard_rows
+                    in_lo, in_hi = self._in_bounds
+                    in_hi.fill(hi)
+                    in_lo.fill(lo)
+                    ss.thrust, ss.guard_rows = T, (lo, hi)
+                guard = None  # the rotor rows at T: one (lo, hi) for all rows
+                rlo, rhi = ss.guard_rows
 
-        F.dot(e, out=qp.f)  # q = F e0
-        if st.state_rows.size:
-            self._state_bounds(qp, Phi_rows, rl)
-        U, status, name, iters = qp.solve()
+        if switching and st.first_moves:  # blended first moves (softswitch.FirstMoveSwitch)
+            V, status, name, iters = self._solve(self.workspaces[c], rl)
+            if status is Status.OK:
+                a = self._switch.alpha
+                Vs, status, name, its = self._solve(self.workspaces[self._switch.source], rl)
+                iters += its
+                if status is Status.OK:
+                    V = a * Vs + (1.0 - a) * V
+        elif switching and st.blend:
+            qp, K, Phi_rows = self.blend.build_qp(c)
+            V, status, name, iters = self._solve_qp(qp, K, Phi_rows, rl)
+        else:
+            V, status, name, iters = self._solve(self.workspaces[c], rl)
 
         if status is Status.OK:
-            u0, u1, u2 = U[:3].tolist()
+            u0, u1, u2 = V[:3].tolist()
             if math.isfinite(u0 + u1 + u2):
-                ss.plan, ss.plan_k = U, k
-            else:
+                ss.plan, ss.plan_k = V, k
+            else:  # a backend that reports success with NaN: its workspace starts afresh
                 status, name = Status.FALLBACK_PLAN, name + " (non-finite)"
-                qp.dirty = True
+                self.workspaces[c].qp.dirty = True
+                if self.blend is not None:
+                    self.blend.qp.dirty = True
         if status is not Status.OK:
             u0, u1, u2, status = self._fallback(c, k)
         elif thrust_bad:
@@ -358,17 +373,37 @@ class MMPC:
         return _new_result(StepResult, (u, c, switching, status, iters, m, inside, name))
 
     # --- internals ----------------------------------------------------------------------------
-    def _state_bounds(self, qp, Phi_rows, rl):
-        """Bounds of the predicted-state rows for this step's e0 and reference (banks with
-        state bounds only): ``state_min - c <= X[rows] <= state_max - c``, c = Phi e0 + x_ref."""
+    @property
+    def _in_bounds(self):
+        return self.state.input_bounds(self.settings)
+
+    def _restore_input_bounds(self) -> None:
+        """The input rows back at their stored (hover) bounds."""
         st, ss = self.settings, self.state
-        xr, crow = ss.xref, ss.crow
-        xr[0], xr[1], xr[2], xr[3], xr[4], xr[5] = rl[0], rl[1], rl[2], rl[3], rl[4], rl[5]
-        Phi_rows.dot(ss.e, out=crow)
-        np.take(xr, st.state_comp, out=ss.xref_rows)
-        crow += ss.xref_rows
-        np.subtract(st.state_max, crow, out=qp.upper_rows)
-        np.subtract(st.state_min, crow, out=qp.lower_rows)
+        in_lo, in_hi = ss.input_bounds(st)
+        nb = st.n_blocks
+        in_lo[:] = np.tile(st.in_stored[0], nb)
+        in_hi[:] = np.tile(st.in_stored[1], nb)
+        ss.thrust = None
+
+    def _solve(self, w, rl):
+        return self._solve_qp(w.qp, w.K, w.Phi_rows, rl)
+
+    def _solve_qp(self, qp, K, Phi_rows, rl):
+        """Solve one controller's QP from its unconstrained plan K e0 (and the state rows'
+        bounds for this step's e0 and reference: ``state_min - c <= X[rows] <= state_max - c``,
+        c = Phi[rows] e0 + x_ref[rows % 6])."""
+        st, ss = self.settings, self.state
+        if st.nc:
+            xr = ss.xref
+            xr[0], xr[1], xr[2], xr[3], xr[4], xr[5] = rl[0], rl[1], rl[2], rl[3], rl[4], rl[5]
+            crow = Phi_rows @ ss.e + xr[st.state_comp]
+            s_lo, s_hi = ss.state_bounds(st)
+            np.subtract(st.state_max, crow, out=s_hi)
+            np.subtract(st.state_min, crow, out=s_lo)
+            np.clip(s_hi, -1e30, 1e30, out=s_hi)
+            np.clip(s_lo, -1e30, 1e30, out=s_lo)
+        return qp.solve(K @ ss.e, ss.lower, ss.upper)
 
     def _fallback(self, c: int, k: int):
         """(u0, u1, u2, status) of a failed solve: the shifted previous plan for at most
@@ -376,7 +411,8 @@ class MMPC:
         st, ss = self.settings, self.state
         j = k - ss.plan_k
         if ss.plan is not None and 1 <= j < st.horizon:
-            u0, u1, u2 = ss.plan[NU * j:NU * j + NU].tolist()
+            b = st.stage_block[j]
+            u0, u1, u2 = ss.plan[NU * b:NU * b + NU].tolist()
             status = Status.FALLBACK_PLAN
         else:
             u0, u1, u2 = (self.workspaces[c].K0 @ ss.e).tolist()

@@ -1,4 +1,4 @@
-"""Flight stage 3: the soft-switching schedule of section III-D, and overlapping switches.
+"""Flight stage 3: the soft-switching schedules: section III-D's, and blended first moves.
 
 The paper (after Wang et al. 2005): a switch from controller 1 to controller 2 that
 starts at step ``k_s`` blends, for the next N steps, the parameters of every stage
@@ -28,6 +28,21 @@ where ``w`` is the vector of controller weights of stage i (convex: non-negative
 summing to 1) and ``w^old`` is what the older switch(es) would give at step k. So at
 ``k_s'`` stage 0 is exactly the old blend's stage 0 (``alpha'(0) = 1``): nothing jumps,
 and every older switch is gone at the latest N steps after the newest one started.
+
+**Blended first moves** (mode "moves", :class:`FirstMoveSwitch`): a switch from controller 1
+to 2 at ``k_s`` solves both controllers' own QPs at every step of the switch, with the same
+state, reference and rotor limits, and applies::
+
+    u(k) = alpha_k(0) u_1(k) + beta_k(0) u_2(k),   alpha_k(0) = lambda^(k - k_s),   k - k_s < N
+
+the first stage of the paper's schedule. Both moves lie in the torque set, which is convex,
+so their blend does too; neither QP is re-condensed or refactorized, so a switch step costs
+two steady steps at most. A switch that starts while another is in progress blends from the
+controller that was the target (the older source drops out): at most two QPs per step. The
+paper's mode "weights" blends only the weights: when every controller has the same Q and R
+and its own (DARE) P, its blended QP differs from the target's only in the terminal weight of
+the first switch step, by lambda^(N-1), and is the target's own QP after that, so the torque
+jumps at a controller change as with an abrupt switch.
 """
 
 from __future__ import annotations
@@ -38,7 +53,7 @@ import numpy as np
 
 from bankc.format import LAM_RANGE
 
-__all__ = ["alpha_schedule", "SoftSwitch"]
+__all__ = ["alpha_schedule", "SoftSwitch", "FirstMoveSwitch"]
 
 
 def alpha_schedule(k: int, k_s: int, horizon: int, lam: float) -> np.ndarray:
@@ -192,4 +207,69 @@ class SoftSwitch:
             np.add(col, self._beta_table[s], out=col)
         if cur:
             np.copyto(self.weights, self._spare)
+        return True
+
+
+class FirstMoveSwitch:
+    """The schedule of mode "moves": which two controllers blend their first moves, by how much.
+
+    Call :meth:`update` once per control step with the controller the selector chose; while
+    it returns True, ``u = alpha u_source + (1 - alpha) u_target`` (module docstring).
+
+    Parameters
+    ----------
+    horizon : int
+        N: a switch lasts at most N steps.
+    lam : float
+        lambda in [0, 1].
+
+    Attributes
+    ----------
+    source : int
+        Controller switched from (valid while a switch is in progress).
+    alpha : float
+        Its weight lambda^(k - k_s).
+    alphas : tuple of float
+        ``alphas[s] = lambda^s`` for s = 0..N-1 (0.0 ** 0 == 1).
+    """
+
+    def __init__(self, horizon: int, lam: float):
+        N = int(horizon)
+        self.horizon = N
+        self.lam = float(lam)
+        self.alphas = tuple(self.lam ** s for s in range(N))
+        self.source = -1
+        self.alpha = 0.0
+        self._current = -1
+        self._start = 0
+        self._on = False
+
+    def reset(self) -> None:
+        """Forget every switch."""
+        self.source = self._current = -1
+        self._on = False
+
+    @property
+    def active(self) -> int:
+        """Controller the selector chose last (-1 before the first update)."""
+        return self._current
+
+    @property
+    def n_switches(self) -> int:
+        """1 while a switch is in progress, else 0."""
+        return int(self._on)
+
+    def update(self, k: int, target: int) -> bool:
+        """Advance to step k with ``target`` selected; True while a switch is in progress."""
+        if self._current < 0:
+            self._current = target
+        elif target != self._current:
+            self.source, self._current, self._start, self._on = self._current, target, k, True
+        if not self._on:
+            return False
+        s = k - self._start
+        if s >= self.horizon or self.alphas[s] == 0.0:
+            self._on = False
+            return False
+        self.alpha = self.alphas[s]
         return True

@@ -41,6 +41,30 @@ class FlakyDaqp:
         return x, fval, flag, info
 
 
+class FlakyBankc:
+    """Delegates to bankc's real :class:`~bankc.runtime.activeset.ActiveSetQP`; the next solves
+    report the given exit flags, and each injected failure also plants a wrong "last active
+    set" (every simple bound at its upper side), so a runtime that did not forget it after a
+    failure would start the next solve from garbage."""
+
+    def __init__(self, real, flags):
+        self.real, self.flags = real, list(flags)
+
+    def __getattr__(self, name):
+        return getattr(self.real, name)
+
+    def solve(self, U_free, lower, upper):
+        U, flag, it = self.real.solve(U_free, lower, upper)
+        if self.flags:
+            flag = self.flags.pop(0)
+            n = self.real.n
+            self.real._act[:n] = np.arange(n)
+            self.real._sides[:n] = 1.0
+            self.real.n_last = n
+            U = np.full_like(U, np.nan)
+        return U, flag, it
+
+
 class FlakyClarabel:
     def __init__(self, real, names):
         self.real, self.names = real, list(names)
