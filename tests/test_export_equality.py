@@ -1,8 +1,8 @@
-"""The C step (``MMPC(bank, backend="c")``, issue 16) against the Python runtime, step by step.
+"""The C step (``MMPC(bank, backend="c")``) against the Python runtime, step by step.
 
-The truth is the pure-Python runtime; the inputs are those of
+The truth is the pure-Python runtime (bankc's solver); the inputs are those of
 ``tests/stress/export_equality.py`` (sweeps across controller borders, hostile inputs,
-thrusts, DAQP failures injected into both), whose full run takes 100,000 steps per bank.
+thrusts, solver failures injected into both), whose full run takes 100,000 steps per bank.
 Here: every committed bank, and synthetic banks for what the committed ones lack (list and
 non-uniform grid envelopes, periodic roll, state rows, per-controller weights, hysteresis,
 thrust-aware rotor rows).
@@ -26,30 +26,24 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module", autouse=True)
 def _c_backend():
-    """Skip (with the reason) where the C backend cannot be built: no cffi, no compiler, no
-    DAQP sources (offline without a cache)."""
+    """Skip (with the reason) where the C backend cannot be built: no cffi, no compiler."""
     pytest.importorskip("cffi", reason="the C backend needs cffi")
     from bankc.export.build import find_compiler
-    from bankc.export.daqp_source import DaqpSourceError, daqp_source
 
     if find_compiler() is None:
         pytest.skip("no C compiler (cc, gcc, clang or $CC)")
-    try:
-        daqp_source()
-    except DaqpSourceError as exc:
-        pytest.skip(f"DAQP's C sources unavailable: {exc}")
 
 
 def _synthetic(name: str) -> Bank:
     if name == "periodic-rows":  # periodic roll, pitch bounds on every stage, own weights
         v = bank_values(periodic=True, pitch_bounds=(-0.9, 0.9), Q_scale=[1.0, 2.0, 0.5, 1.5, 3.0, 1.0, 0.7, 1.2, 2.2],
-                        mode="weights", hysteresis=0.02)
+                        mode="moves", hysteresis=0.02)
     elif name == "nonuniform-rotor":  # uneven roll axis (uniform pitch), thrust-aware rotor rows
-        v = bank_values(periodic=True, mixer=True, mode="models", n_roll=6, n_pitch=3,
+        v = bank_values(periodic=True, mixer=True, mode="moves", n_roll=6, n_pitch=3,
                         roll_deg=[-150.0, -95.0, -20.0, 35.0, 100.0, 180.0])
         v["/controllers@input_limits"] = "rotor"
-    elif name == "list":  # scattered points, state rows, hysteresis
-        v = bank_values(periodic=True, pitch_bounds=(-1.0, 1.0), mode="models", hysteresis=0.05)
+    elif name == "list":  # scattered points, state rows, hysteresis, mode "weights" (same weights)
+        v = bank_values(periodic=True, pitch_bounds=(-1.0, 1.0), mode="weights", hysteresis=0.05)
         v["/envelope@kind"] = "list"
         v["/envelope/roll_values"] = v["/envelope/pitch_values"] = np.zeros(0)
     else:
@@ -64,11 +58,15 @@ def _assert_equal(t: eq.Tally) -> None:
 
 @pytest.mark.parametrize("name", eq.BANKS)
 def test_committed_bank_steps_equal_the_python_runtime(name):
-    """4,000 steps under each of the three switching settings: identical statuses,
-    controllers, grid points, flags and solver statuses; torques within 1e-9 N m."""
+    """4,000 steps under each switching setting the C library runs for the bank: identical
+    statuses, controllers, grid points, flags and solver statuses; torques within 1e-9 N m."""
+    from bankc.export.constants import exportable_modes
+
     bank = load_bank(eq.ROOT / "banks" / f"{name}.h5")
     total = eq.Tally()
     for v, (_, kw) in enumerate(eq.VARIANTS):
+        if kw["mode"] not in exportable_modes(bank):
+            continue
         t = eq.compare(bank, 4000, seed=100 + v, settings=kw)
         _assert_equal(t)
         total.merge(t)
@@ -101,14 +99,14 @@ def test_synthetic_banks_cover_what_they_are_for():
 
 def test_single_precision_within_its_documented_tolerance():
     bank = load_bank(eq.ROOT / "banks" / "tuned.h5")
-    t = eq.compare(bank, 4000, seed=3, settings={}, precision="single")
+    t = eq.compare(bank, 4000, seed=3, settings={"mode": "moves"}, precision="single")
     assert t.mismatch == {}, t.examples[:3]
     assert 0 < t.max_du <= eq.TOLERANCE["single"]  # > 0: it really is another arithmetic
 
 
 def test_same_api_and_step_result_as_the_python_runtime():
     bank = load_bank(eq.ROOT / "banks" / "tuned.h5")
-    py, c = MMPC(bank), MMPC(bank, backend="c")
+    py, c = MMPC(bank, mode="moves"), MMPC(bank, backend="c", mode="moves")
     assert isinstance(c, MMPC) and type(c).__name__ == "CMMPC" and c.horizon == py.horizon
     x, ref = np.array([0.05, -0.03, 0.1, 0.2, 0.0, -0.1]), [0.0, 0.0, 0.0]
     for args in ((x, ref), (list(x), np.zeros(6)), (x, np.zeros(3), 5.0), (x, np.zeros(3), 7)):
@@ -130,10 +128,12 @@ def test_same_api_and_step_result_as_the_python_runtime():
         c.step(["a"] * 6, ref)
     with pytest.raises(BankcTypeError, match="thrust"):
         c.step(x, ref, "hover")
-    with pytest.raises(ValueError, match="DAQP only"):
-        MMPC(bank, backend="c", solver="clarabel")
-    with pytest.raises(TypeError, match="unknown DAQP settings"):
-        MMPC(bank, backend="c", solver_settings={"iter_limt": 3})
+    with pytest.raises(ValueError, match="bankc's solver only"):
+        MMPC(bank, backend="c", solver="clarabel", mode="moves")
+    with pytest.raises(TypeError, match="unknown bankc QP settings"):
+        MMPC(bank, backend="c", mode="moves", solver_settings={"iter_limt": 3})
+    with pytest.raises(ValueError, match="--mode moves"):  # the bank's "models": Python only
+        MMPC(bank, backend="c")
     with pytest.raises(ValueError, match="unknown backend"):
         MMPC(bank, backend="fortran")
     with pytest.raises(RuntimeError, match="fault_injection"):
@@ -141,10 +141,10 @@ def test_same_api_and_step_result_as_the_python_runtime():
 
 
 def test_solver_settings_reach_the_c_solver():
-    """iter_limit = 1: real DAQP failures (not injected), the same as Python's."""
+    """iter_limit = 1: real solver failures (not injected), the same as Python's."""
     bank = load_bank(eq.ROOT / "banks" / "tuned.h5")
-    py = MMPC(bank, solver_settings={"iter_limit": 1})
-    c = MMPC(bank, backend="c", fault_injection=True, solver_settings={"iter_limit": 1})
+    py = MMPC(bank, mode="moves", solver_settings={"iter_limit": 1})
+    c = MMPC(bank, backend="c", mode="moves", fault_injection=True, solver_settings={"iter_limit": 1})
     gen = eq.Inputs(bank, 11)
     seen = set()
     for _ in range(300):

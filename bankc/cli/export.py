@@ -1,7 +1,7 @@
 """``bankc export``: a bank as a self-contained C99 library (see :mod:`bankc.export`).
 
-Exit codes: 0 written; 2 bad input (an untrustworthy bank, a bad option, DAQP's sources
-unavailable); 1 the footprint measurement's compile failed.
+Exit codes: 0 written; 2 bad input (an untrustworthy bank, a bad option, a switching mode the
+C library does not run); 1 the footprint measurement's compile failed.
 """
 
 from __future__ import annotations
@@ -21,39 +21,37 @@ def export_command(
     precision: str = typer.Option("double", help="Real type of the library: double | single."),
     prefix: Optional[str] = typer.Option(None, help="Prefix of every symbol and file "
                                          "(default: the bank file's name)."),
-    daqp_source: Optional[Path] = typer.Option(
-        None, "--daqp-source", help="DAQP's sources: an unpacked daqp sdist or its .tar.gz "
-        "(default: fetched from the package index into bankc's cache)."),
+    mode: Optional[str] = typer.Option(None, help="Switching mode of the library's default settings: "
+                                       "moves | weights (default: the bank's)."),
     measure: bool = typer.Option(True, "--measure/--no-measure",
                                  help="Compile once to measure code, RAM and heap (needs a C compiler)."),
 ):
-    """Write the C library of BANK: the step of bankc.runtime in C99 with DAQP, no malloc after
-    init, every symbol prefixed; prints the files and the RAM/flash footprint."""
+    """Write the C library of BANK: the step of bankc.runtime and its QP solver in C99, the bank
+    as const data, nothing allocated, every symbol prefixed; prints the files and the RAM/flash
+    footprint."""
     from bankc.errors import BankcValueError, BankError
-    from bankc.export import DaqpSourceError, export_bank
+    from bankc.export import export_bank
     from bankc.export.build import CompileError
     from bankc.export.readme import footprint_lines
 
     try:
-        result = export_bank(bank, output, precision=precision, prefix=prefix, daqp=daqp_source,
+        result = export_bank(bank, output, precision=precision, prefix=prefix, mode=mode,
                              measure=measure)
-    except (BankError, BankcValueError, DaqpSourceError) as exc:
+    except (BankError, BankcValueError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2)
     except CompileError as exc:
         typer.echo(f"error: measuring the footprint failed (--no-measure skips it): {exc}", err=True)
         raise typer.Exit(1)
     own = [f for f in result.files if f.parent == result.directory]
-    typer.echo(f"wrote {result.directory}/ ({result.precision} precision, prefix {result.prefix}): "
-               + ", ".join(f.name for f in own) + f", daqp/ (DAQP {result.daqp.version}, MIT)")
+    typer.echo(f"wrote {result.directory}/ ({result.precision} precision, prefix {result.prefix}, "
+               f"mode {result.mode}): " + ", ".join(f.name for f in own))
     typer.echo(f"content digest {result.digest}")
     for line in footprint_lines(result, result.measured):
         typer.echo(f"  {line}")
     typer.echo(f"build: cc -std=c99 -O2 -c {result.prefix}.c {result.prefix}_data.c "
-               f"{result.prefix}_daqp.c  (see {result.directory / 'README.md'})")
+               f"(see {result.directory / 'README.md'})")
     if result.precision == "single":
-        typer.echo("warning: single precision is not step-equal to the Python runtime: float32 DAQP can end "
-                   "a solve inexact (exit 4), which the step answers with its fallback, and torques differ "
-                   "by up to 0.016 N m (measured: 10 inexact ends in 20,000 steps on banks/flight.h5, "
-                   "N = 20, none on the N = 5 banks; README, 'Flight code in C'). Double precision "
-                   "matches it to 1e-9 N m.", err=True)
+        typer.echo("note: single precision is not step-equal to the Python runtime (double): its torques "
+                   "differ by float rounding; the documented tolerance is in the README's 'Flight code in C'. "
+                   "Double precision matches it to 1e-9 N m.", err=True)

@@ -14,8 +14,8 @@ from pathlib import Path
 
 from bankc.errors import BankcError
 
-__all__ = ["CompileError", "find_compiler", "STRICT", "OPT", "compile_program", "compile_object", "library_sources",
-           "measure_footprint"]
+__all__ = ["CompileError", "find_compiler", "cache_dir", "STRICT", "OPT", "compile_program", "compile_object",
+           "library_sources", "measure_footprint", "ALLOCATORS"]
 
 #: Warnings the generated code is clean under.
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
@@ -26,6 +26,15 @@ _TIMEOUT_S = 600
 
 class CompileError(BankcError, RuntimeError):
     """The C compiler failed or is absent."""
+
+
+def cache_dir() -> Path:
+    """bankc's cache folder (the compiled C backends): ``$BANKC_CACHE``, else
+    ``$XDG_CACHE_HOME/bankc``, else ``~/.cache/bankc``."""
+    if os.environ.get("BANKC_CACHE"):
+        return Path(os.environ["BANKC_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "bankc"
 
 
 def find_compiler() -> str | None:
@@ -40,9 +49,9 @@ def find_compiler() -> str | None:
 
 
 def library_sources(directory: Path, prefix: str) -> list[Path]:
-    """The three C files of an export."""
+    """The two C files of an export: the step, the bank's data."""
     d = Path(directory)
-    return [d / f"{prefix}.c", d / f"{prefix}_data.c", d / f"{prefix}_daqp.c"]
+    return [d / f"{prefix}.c", d / f"{prefix}_data.c"]
 
 
 def _run(cmd: list, cwd=None) -> subprocess.CompletedProcess:
@@ -80,55 +89,54 @@ def compile_object(source, output, *, flags=(), compiler: str | None = None) -> 
     return Path(output)
 
 
-def _text_bytes(obj: Path) -> int | None:
-    """Size of the code and constants (text + rodata, as ``size`` reports "text") of an object."""
+def _sizes(obj: Path) -> tuple[int, int, int] | None:
+    """(text, data, bss) of an object as ``size`` reports them (text holds the constants)."""
     tool = shutil.which("size")
     if tool is None:
         return None
     out = _run([tool, str(obj)]).stdout.splitlines()
-    return int(out[1].split()[0]) if len(out) > 1 else None
+    if len(out) < 2:
+        return None
+    text, data, bss = (int(v) for v in out[1].split()[:3])
+    return text, data, bss
+
+
+def _undefined(obj: Path) -> list[str]:
+    """The symbols an object needs from elsewhere (``nm -u``), or [] without nm."""
+    tool = shutil.which("nm")
+    if tool is None:
+        return []
+    return [line.split()[-1] for line in _run([tool, "-u", str(obj)]).stdout.splitlines() if line.strip()]
 
 
 _PROBE = r"""
 #include <stdio.h>
-#include <stdlib.h>
 #include "{p}.h"
-static size_t bytes; static long blocks, calls;
-void *{p}_probe_malloc(size_t n) {{ bytes += n; blocks++; calls++; return malloc(n); }}
-void *{p}_probe_calloc(size_t n, size_t s) {{ bytes += n * s; blocks++; calls++; return calloc(n, s); }}
-void *{p}_probe_realloc(void *q, size_t n) {{ calls++; return realloc(q, n); }}
-void {p}_probe_free(void *q) {{ free(q); }}
 static {p}_workspace ws;
 int main(void) {{
-    {p}_settings s; {p}_result r; long k, before; size_t heap;
-    {p}_real x[6] = {{0}}, ref[6] = {{0}};
+    {p}_settings s;
     {p}_default_settings(&s);
     if ({p}_init(&ws, &s) != 0) return 1;
-    heap = bytes; before = calls;
-    for (k = 0; k < {steps}; k++) {{
-        x[0] = (k % 97) * 0.02 - 0.9; x[1] = (k % 89) * 0.02 - 0.8; x[3] = (k % 7) - 3.0;
-        {p}_step(&ws, x, ref, &r);
-    }}
-    printf("%lu %lu %ld %ld\n", (unsigned long)sizeof ws, (unsigned long)heap, blocks, calls - before);
-    {p}_free(&ws);
+    printf("%lu\n", (unsigned long)sizeof ws);
     return 0;
 }}
 """
 
+#: Library calls that allocate; the export calls none of them.
+ALLOCATORS = ("malloc", "calloc", "realloc", "free", "aligned_alloc", "posix_memalign", "sbrk")
 
-def measure_footprint(directory, prefix: str, *, steps: int = 2000, compiler: str | None = None,
-                      opt=tuple(OPT)) -> dict:
-    """Measured code size, workspace size and DAQP heap of an export (this host, ``opt``).
 
-    The library is compiled with ``malloc`` & co. renamed to counting wrappers, so the
-    probe counts DAQP's allocations at init and checks that the steps make none.
+def measure_footprint(directory, prefix: str, *, compiler: str | None = None, opt=tuple(OPT)) -> dict:
+    """Measured code size and workspace size of an export (this host, ``opt``), and the proof
+    that it allocates nothing (no allocator among the symbols its objects need).
 
     Returns
     -------
     dict
-        ``code_bytes``, ``step_code_bytes``, ``daqp_code_bytes`` (None without ``size``),
-        ``workspace_bytes``, ``heap_bytes``, ``heap_blocks``, ``step_allocations``,
-        ``steps``, ``compiler``.
+        ``code_bytes`` (text of the step, None without ``size``), ``data_bytes`` (text of the
+        bank's data object: its const arrays), ``workspace_bytes`` (sizeof the workspace),
+        ``static_ram_bytes`` (data + bss of both objects), ``allocators`` (the allocating
+        calls the objects need: empty), ``compiler``.
     """
     import tempfile
 
@@ -136,27 +144,27 @@ def measure_footprint(directory, prefix: str, *, steps: int = 2000, compiler: st
     if cc is None:
         raise CompileError("no C compiler found (set $CC)")
     d = Path(directory)
-    rename = [f"-D{f}={prefix}_probe_{f}" for f in ("malloc", "calloc", "realloc", "free")]
     with tempfile.TemporaryDirectory(prefix="bankc-probe-") as tmp:
         t = Path(tmp)
         objs = []
         for src in library_sources(d, prefix):
             obj = t / (src.stem + ".o")
-            _run(cc.split() + ["-std=c99", *opt, *rename, "-c", str(src), "-o", str(obj)])
+            _run(cc.split() + ["-std=c99", *opt, "-c", str(src), "-o", str(obj)])
             objs.append(obj)
-        sizes = [_text_bytes(o) for o in objs]
+        sizes = [_sizes(o) for o in objs]
+        needed = sorted({s for o in objs for s in _undefined(o)})
         probe = t / "probe.c"
-        probe.write_text(_PROBE.format(p=prefix, steps=int(steps)))
+        probe.write_text(_PROBE.format(p=prefix))
         exe = t / "probe"
         _run(cc.split() + ["-std=c99", "-O2", f"-I{d}", str(probe)] + [str(o) for o in objs]
              + ["-o", str(exe), "-lm"])
-        out = _run([str(exe)]).stdout.split()
-    ws, heap, blocks, during = (int(v) for v in out)
-    known = None not in sizes
+        ws = int(_run([str(exe)]).stdout.split()[0])
     name = Path(cc.split()[0]).name
     version = _run(cc.split() + ["--version"]).stdout.splitlines()[0] if cc else ""
     m = re.search(r"(\d+\.\d+(\.\d+)?)", version)
-    return dict(code_bytes=sum(sizes[:1] + sizes[2:]) if known else None,
-                step_code_bytes=sizes[0], daqp_code_bytes=sizes[2], workspace_bytes=ws,
-                heap_bytes=heap, heap_blocks=blocks, step_allocations=during, steps=int(steps),
+    known = None not in sizes
+    return dict(code_bytes=sizes[0][0] if known else None, data_bytes=sizes[1][0] if known else None,
+                workspace_bytes=ws,
+                static_ram_bytes=sum(sz[1] + sz[2] for sz in sizes) if known else None,
+                allocators=[s for s in needed if s.lstrip("_") in ALLOCATORS],
                 compiler=f"{name} {m.group(1)}" if m else name)

@@ -1,5 +1,9 @@
 """Export stage 5: ``MMPC(bank, backend="c")``, the Python API on the exported C step.
 
+The runtime does not import this module: the full distribution registers :class:`CMMPC` as
+the backend ``"c"`` under the entry-point group ``bankc.backends`` (``pyproject.toml``), which
+``MMPC(..., backend="c")`` looks up.
+
 :class:`CMMPC` exports the bank (prefix ``bkc``) into bankc's cache, compiles it with cffi
 into an extension module (once per bank, precision and build; later constructions load the
 cached module), and steps through one fused C call: the inputs go into a buffer the
@@ -18,7 +22,6 @@ import importlib.util
 import os
 import sys
 import tempfile
-import weakref
 from pathlib import Path
 
 import numpy as np
@@ -27,30 +30,27 @@ from bankc.errors import BankcTypeError, Status
 from bankc.format import NU, NX
 from bankc.runtime.bank import SWITCHING_MODES, Bank
 from bankc.runtime.controller import MMPC, StepResult, _as_bank
-from bankc.runtime.qp import DAQP_STATUS
+from bankc.runtime.activeset import ACTIVESET_STATUS
 from bankc.runtime.workspace import Settings, check_options
 
-__all__ = ["CMMPC", "SETTINGS", "compiled_module"]
+__all__ = ["CMMPC", "SETTINGS", "InitError", "compiled_module"]
 
-#: DAQP settings the C library takes (bkc_settings), as in ``daqp.Model().settings``.
-SETTINGS = ("primal_tol", "dual_tol", "zero_tol", "pivot_tol", "progress_tol", "cycle_tol",
-            "iter_limit", "fval_bound", "eps_prox", "eta_prox", "rel_subopt", "abs_subopt",
-            "sing_tol", "refactor_tol")
+#: Solver settings the C library takes (bkc_settings), as the runtime's bankc solver.
+SETTINGS = ("primal_tol", "zero_tol", "iter_limit")
 
 _CDEF = """
 typedef {real} bkc_real;
 typedef struct {{
     bkc_real lam; int mode; bkc_real hysteresis;
-    bkc_real primal_tol, dual_tol, zero_tol, pivot_tol, progress_tol;
-    int cycle_tol, iter_limit;
-    bkc_real fval_bound, eps_prox, eta_prox, rel_subopt, abs_subopt, sing_tol, refactor_tol;
+    bkc_real primal_tol, zero_tol;
+    int iter_limit;
 }} bkc_settings;
 typedef struct {{ int current; ...; }} bkc_switch;
 typedef struct {{ long k; int grid_point; bkc_switch sw; ...; }} bkc_workspace;
 void bkc_default_settings(bkc_settings *settings);
 int bkc_init(bkc_workspace *ws, const bkc_settings *settings);
 void bkc_reset(bkc_workspace *ws);
-void bkc_free(bkc_workspace *ws);
+const char *bkc_init_name(int code);
 void bkc_py_step(bkc_workspace *ws, double *in, long long *out, double *u, int row);
 int bkc_py_inject(bkc_workspace *ws, int flag);
 """
@@ -83,7 +83,7 @@ static void bkc_py_step(bkc_workspace *ws, double *in, long long *out, double *u
     u[0] = res.u[0]; u[1] = res.u[1]; u[2] = res.u[2];
     out[0] = res.controller; out[1] = res.switching; out[2] = res.status;
     out[3] = res.iterations; out[4] = res.grid_point; out[5] = res.in_envelope;
-    out[6] = res.solver_flag; out[7] = res.non_finite; out[8] = 0;
+    out[6] = res.solver_flag; out[7] = 0; out[8] = 0;
 }
 static int bkc_py_inject(bkc_workspace *ws, int flag)
 {
@@ -97,7 +97,7 @@ static int bkc_py_inject(bkc_workspace *ws, int flag)
 
 _MODULES: dict = {}
 _STATUSES = {s.value: s for s in Status}
-_NAMES = {code: name for code, (name, _) in DAQP_STATUS.items()}
+_NAMES = {code: name for code, (name, _) in ACTIVESET_STATUS.items()}
 _NAMES[0] = "not solved"
 _new_result = tuple.__new__
 _ND, _F8 = np.ndarray, np.dtype(np.float64)
@@ -115,35 +115,25 @@ def _source_hash() -> str:
     return h.hexdigest()
 
 
-def _key(bank: Bank, precision: str, fault_injection: bool, daqp_version: str) -> str:
+class InitError(ValueError):
+    """The C library's init refused (a CRC-32 mismatch of its data, or a setting out of range)."""
+
+    def __init__(self, code: int, name: str):
+        super().__init__(f"the C library refused to start (init returned {code}: {name})")
+        self.code = code
+
+
+def _key(bank: Bank, precision: str, fault_injection: bool) -> str:
     from bankc.export.library import _digest
 
     h = hashlib.sha256()
-    for part in (_digest(bank)[0], precision, str(fault_injection), daqp_version, _source_hash(),
+    for part in (_digest(bank)[0], precision, str(fault_injection), _source_hash(),
                  sys.implementation.cache_tag, sys.platform):
         h.update(part.encode() + b"\0")
     return h.hexdigest()[:20]
 
 
-def _daqp_object(src, precision: str) -> Path:
-    """DAQP compiled once per version and precision (prefix ``bkc``, position independent)."""
-    from bankc.export.build import OPT, compile_object
-    from bankc.export.daqp_source import cache_dir
-    from bankc.export.library import write_daqp
-
-    key = hashlib.sha256(f"{src.version}|{precision}|{OPT}|{sys.platform}".encode()).hexdigest()[:16]
-    obj = cache_dir() / "cbackend" / f"daqp-{src.version}-{precision}-{key}.o"
-    if not obj.exists():
-        obj.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(prefix="daqp-", dir=obj.parent) as tmp:
-            write_daqp(tmp, "bkc", precision, src)
-            built = compile_object(Path(tmp) / "bkc_daqp.c", Path(tmp) / "daqp.o", flags=[*OPT, "-fPIC"])
-            os.replace(built, obj)
-    return obj
-
-
-def compiled_module(bank: Bank, precision: str = "double", fault_injection: bool = False,
-                    daqp=None):
+def compiled_module(bank: Bank, precision: str = "double", fault_injection: bool = False):
     """The cffi extension of ``bank`` (built on first use, then loaded from the cache).
 
     Returns
@@ -153,15 +143,13 @@ def compiled_module(bank: Bank, precision: str = "double", fault_injection: bool
 
     Raises
     ------
-    DaqpSourceError, CompileError
-        DAQP's sources, cffi or a C compiler missing; the compiler failed.
+    CompileError
+        cffi or a C compiler missing; the compiler failed.
     """
-    from bankc.export.build import OPT, CompileError, find_compiler
-    from bankc.export.daqp_source import cache_dir, daqp_source
+    from bankc.export.build import OPT, CompileError, cache_dir, find_compiler
     from bankc.export.library import export_bank
 
-    src = daqp_source(daqp)
-    key = _key(bank, precision, fault_injection, src.version)
+    key = _key(bank, precision, fault_injection)
     if key in _MODULES:
         return _MODULES[key]
     name = f"_bankc_c_{key}"
@@ -174,18 +162,16 @@ def compiled_module(bank: Bank, precision: str = "double", fault_injection: bool
             raise CompileError("the C backend needs cffi: pip install cffi") from None
         if find_compiler() is None:
             raise CompileError("the C backend needs a C compiler (none found; set $CC)")
-        daqp_obj = _daqp_object(src, precision)
         folder.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(prefix="build-", dir=folder) as tmp:
             t = Path(tmp)
-            export_bank(bank, t / "src", precision=precision, prefix="bkc", daqp=src)
+            export_bank(bank, t / "src", precision=precision, prefix="bkc", mode="moves")
             ffi = cffi.FFI()
             ffi.cdef(_CDEF.format(real="float" if precision == "single" else "double"))
             macros = [("BKC_FAULT_INJECTION", None)] if fault_injection else []
             ffi.set_source(name, _GLUE, sources=[str(t / "src" / f) for f in ("bkc.c", "bkc_data.c")],
                            include_dirs=[str(t / "src")], define_macros=macros,
-                           extra_compile_args=list(OPT), extra_objects=[str(daqp_obj)],
-                           libraries=["m"])
+                           extra_compile_args=list(OPT), libraries=["m"])
             try:
                 built = Path(ffi.compile(tmpdir=str(t / "build"), verbose=False))
             except Exception as exc:  # distutils' CompileError and friends
@@ -205,34 +191,41 @@ class CMMPC(MMPC):
     Parameters
     ----------
     bank, lam, mode, hysteresis
-        As for :class:`MMPC`.
-    solver : {"daqp"}
-        The C library solves with DAQP only.
+        As for :class:`MMPC`; mode "models" (and "weights" with per-controller weights) is
+        not in the C library (:func:`bankc.export.constants.exportable_modes`).
+    solver : {"bankc"}
+        The C library runs bankc's solver.
     solver_settings : dict, optional
-        DAQP settings among :data:`SETTINGS`.
+        Among :data:`SETTINGS`.
     precision : {"double", "single"}
     fault_injection : bool
         Build with ``BKC_FAULT_INJECTION`` (tests): :meth:`inject_fault` works.
-    daqp : optional
-        DAQP's sources (see :func:`bankc.export.daqp_source.daqp_source`).
+
+    Raises
+    ------
+    InitError
+        The library's init refused (a setting out of its range; a corrupted build).
     """
 
     backend = "c"
 
-    def __init__(self, bank, *, solver: str = "daqp", lam: float | None = None,
+    def __init__(self, bank, *, solver: str = "bankc", lam: float | None = None,
                  mode: str | None = None, hysteresis: float | None = None,
                  solver_settings: dict | None = None, backend: str = "c",
-                 precision: str = "double", fault_injection: bool = False, daqp=None):
+                 precision: str = "double", fault_injection: bool = False):
+        from bankc.export.library import export_mode
+
         self.bank = bank = _as_bank(bank)
-        if solver != "daqp":
-            raise ValueError(f"the C backend solves with DAQP only, got solver {solver!r}")
+        if solver != "bankc":
+            raise ValueError(f"the C backend runs bankc's solver only, got solver {solver!r}")
         lam, mode, hysteresis = check_options(bank, lam, mode, hysteresis)
+        mode = export_mode(bank, mode)
         unknown = sorted(set(solver_settings or {}) - set(SETTINGS))
         if unknown:
-            raise TypeError(f"unknown DAQP settings {unknown} for the C backend; known: {list(SETTINGS)}")
+            raise TypeError(f"unknown bankc QP settings {unknown} for the C backend; known: {list(SETTINGS)}")
         self.settings = Settings.of(bank, solver=solver, lam=lam, mode=mode, hysteresis=hysteresis)
         self.precision = precision
-        self._module = compiled_module(bank, precision, fault_injection, daqp)
+        self._module = compiled_module(bank, precision, fault_injection)
         ffi, lib = self._module.ffi, self._module.lib
         settings = ffi.new("bkc_settings *")
         lib.bkc_default_settings(settings)
@@ -240,10 +233,9 @@ class CMMPC(MMPC):
         for key, value in (solver_settings or {}).items():
             setattr(settings, key, value)
         self._ws = ffi.new("bkc_workspace *")
-        flag = lib.bkc_init(self._ws, settings)
-        if flag != 0:
-            raise ValueError(f"the C library refused its settings (bkc_init returned {flag})")
-        weakref.finalize(self, lib.bkc_free, self._ws)
+        code = lib.bkc_init(self._ws, settings)
+        if code != 0:
+            raise InitError(code, ffi.string(lib.bkc_init_name(code)).decode())
         self._in_c = ffi.new("double[14]")
         self._out_c = ffi.new("long long[9]")
         self._in = np.frombuffer(ffi.buffer(self._in_c), dtype=np.float64)
@@ -272,7 +264,7 @@ class CMMPC(MMPC):
         self._module.lib.bkc_reset(self._ws)
 
     def inject_fault(self, code: int) -> None:
-        """The next solve reports DAQP exit flag ``code`` (built with ``fault_injection``)."""
+        """The next solve reports exit flag ``code`` (built with ``fault_injection``)."""
         got = self._module.lib.bkc_py_inject(self._ws, int(code))
         if got != 0:
             raise RuntimeError("not built with fault_injection=True" if got == -2
@@ -315,7 +307,5 @@ class CMMPC(MMPC):
             self._new_block()
         o = out.tolist()
         name = _NAMES.get(o[6]) or f"EXIT_UNKNOWN({o[6]})"
-        if o[7]:
-            name += " (non-finite)"
         return _new_result(StepResult, (u, o[0], o[1] != 0, _STATUSES[o[2]], o[3], o[4], o[5] != 0,
                                         name))

@@ -1,14 +1,15 @@
 """Export stage 1: the numbers the C step reads, from the bank and from bankc.runtime itself.
 
-What the Python runtime derives from a bank when ``MMPC`` is built (the input rows scaled
-to unit norm, the state rows scaled per controller, the bounds DAQP is set up with, the
-selector's grid constants, the thrust rule) is taken here from the runtime's own objects
-(an ``MMPC`` of the bank, :class:`bankc.runtime.selector.Selector`), not computed a second
-time: the C library then starts from the very numbers the Python runtime holds.
+What the Python runtime derives from a bank when ``MMPC`` is built (each controller's
+unconstrained-plan gain K = -H^-1 F, the solver's R^-1 and row scales, the state rows'
+unit normals, the selector's grid constants, the thrust rule) is taken here from the
+runtime's own objects (an ``MMPC`` of the bank with bankc's solver,
+:class:`bankc.runtime.selector.Selector`), not computed a second time: the C library then
+starts from the very numbers the Python runtime holds.
 
 :func:`bank_constants` returns a :class:`Constants`: arrays (name -> C element type and
-numpy array, written as ``const`` arrays) and scalars (name -> C literal, written as
-``#define``), plus the sizes.
+numpy array, written as ``const`` arrays, each covered by the CRC-32 ``bkc_init`` checks)
+and scalars (name -> C literal, written as ``#define``), plus the sizes.
 """
 
 from __future__ import annotations
@@ -18,13 +19,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bankc.format import NU, NX
+from bankc.format import NX
+from bankc.runtime.activeset import DEFAULT_SETTINGS
 from bankc.runtime.read import Bank
 from bankc.runtime.selector import Selector
 
-__all__ = ["Constants", "bank_constants", "same_weights"]
+__all__ = ["Constants", "bank_constants", "same_weights", "exportable_modes", "real_literal"]
 
-_INF = 1e30  # the runtime's and DAQP's infinity
+_INF = 1e30  # the runtime's infinity
 
 
 @dataclass
@@ -34,7 +36,7 @@ class Constants:
     Attributes
     ----------
     sizes : dict
-        ``N``, ``MR``, ``M``, ``NI``, ``NC`` (see ``bkc.h``).
+        ``N``, ``NB``, ``MR``, ``M``, ``NI``, ``NC`` (see ``bkc.h``).
     arrays : dict
         name -> (``"real"`` or ``"int"``, ndarray); shapes are the C declarations'.
     scalars : dict
@@ -59,6 +61,14 @@ def same_weights(bank: Bank) -> bool:
                for w in ("Q", "R", "P") for c in range(bank.n_controllers))
 
 
+def exportable_modes(bank: Bank) -> tuple[str, ...]:
+    """The switching modes the C library runs for ``bank``: "moves" always, "weights" when
+    it blends nothing (every controller has the same P, Q, R: the step is the target's own
+    QP). "models", and "weights" with per-controller weights, re-condense and refactorize the
+    QP at every switch step (14-20x a steady step): the Python runtime only."""
+    return ("weights", "moves") if same_weights(bank) else ("moves",)
+
+
 def real_literal(v: float) -> str:
     """A C literal that reads back as exactly ``v`` (a double; shortest round trip)."""
     v = float(v)
@@ -67,58 +77,54 @@ def real_literal(v: float) -> str:
     return repr(v)
 
 
-def _runtime(bank: Bank) -> dict:
-    """What ``MMPC(bank)`` derives at init and the C library needs, read from the runtime's
-    own settings and workspaces (:mod:`bankc.runtime.workspace`)."""
+def _packed_upper(M: np.ndarray) -> np.ndarray:
+    """The upper triangle of a square matrix, row by row (R^-1[i, i:] for i = 0..n-1)."""
+    n = M.shape[0]
+    return np.concatenate([M[i, i:] for i in range(n)])
+
+
+def _runtime(bank: Bank):
+    """``MMPC(bank)`` with bankc's solver: the runtime's own derived numbers."""
     from bankc.runtime.controller import MMPC
 
-    ctl = MMPC(bank)
-    st = ctl.settings
-    return dict(qps=[w.qp for w in ctl.workspaces], thrust_aware=st.thrust_aware, w_min=st.w_min,
-                w_max=st.w_max, level_per_thrust=st.level_per_thrust, inv_row_norm=st.inv_row_norm,
-                thrust_range=st.thrust_range, hover_thrust=st.hover_thrust)
+    return MMPC(bank, solver="bankc", mode="moves")
 
 
-def _qp_constants(bank: Bank, rt: dict, out: Constants) -> None:
-    """Scaled rows and setup bounds of every controller's QP (the runtime's DaqpQP)."""
-    Mr = bank.n_controllers
-    qps = rt["qps"]
+def _qp_constants(bank: Bank, ctl, out: Constants) -> None:
+    """Every controller's K (V_free = K e0), K0, R^-1 (packed), row scales, state rows."""
+    ws = ctl.workspaces
+    out.arrays["bkc_K"] = ("real", np.array([w.K.ravel() for w in ws]))
+    out.arrays["bkc_K0"] = ("real", np.array([w.K0.ravel() for w in ws]))
+    out.arrays["bkc_rinv"] = ("real", np.array([_packed_upper(w.qp.solver.Rinv) for w in ws]))
+    out.arrays["bkc_scale"] = ("real", np.array([w.qp.solver.scale for w in ws]))
     rows = np.asarray(bank.state_rows, dtype=np.intp)
     nc = rows.size
-    # general rows [kron(I_N, G scaled); D Gamma[rows]]: one per controller, or one for all
-    A = (np.array([q._A_scaled.ravel() for q in (qps if nc else qps[:1])]) if qps[0].m
-         else np.zeros((1, 1)))
-    out.arrays["bkc_qp_A"] = ("real", A)
-    out.arrays["bkc_bupper0"] = ("real", qps[0].upper.copy())  # clipped to +-1e30 by the setup
-    out.arrays["bkc_blower0"] = ("real", qps[0].lower.copy())
-    out.arrays["bkc_row_scale"] = ("real", np.array([q.row_scale for q in qps]).reshape(Mr, -1)
-                                   if nc else np.zeros((Mr, 1)))
-    Phi_rows = np.array([bank.Phi[c][rows] for c in range(Mr)]).reshape(Mr, -1) if nc else np.zeros((Mr, 1))
-    out.arrays["bkc_Phi_rows"] = ("real", Phi_rows)
-    dim = max(nc, 1)  # C arrays of length >= 1
-
-    def pad(a):
-        return np.concatenate([a, np.zeros(dim - a.size)])
-    out.arrays["bkc_state_min"] = ("real", pad(np.clip(bank.state_min, -_INF, _INF)))
-    out.arrays["bkc_state_max"] = ("real", pad(np.clip(bank.state_max, -_INF, _INF)))
-    out.arrays["bkc_state_rows"] = ("int", pad(rows))
-    out.arrays["bkc_state_comp"] = ("int", pad(rows % NX))
+    if nc:
+        m = ws[0].qp.solver.m
+        out.arrays["bkc_Phi_rows"] = ("real", np.array([w.Phi_rows.ravel() for w in ws]))
+        out.arrays["bkc_state_A"] = ("real", np.array([w.qp.solver.rows[m - nc:].ravel() for w in ws]))
+        out.arrays["bkc_state_unit"] = ("real", np.array([w.qp.solver.unit_rows[m - nc:].ravel() for w in ws]))
+        out.arrays["bkc_state_min"] = ("real", np.clip(bank.state_min, -_INF, _INF))
+        out.arrays["bkc_state_max"] = ("real", np.clip(bank.state_max, -_INF, _INF))
+        out.arrays["bkc_state_comp"] = ("int", rows % NX)
+    out.arrays["bkc_stage_block"] = ("int", np.array(ctl.settings.stage_block, dtype=np.int64))
 
 
-def _rotor_constants(bank: Bank, rt: dict, out: Constants) -> None:
-    """The input rows of the final guard, their stored bounds, and the thrust rule."""
+def _rotor_constants(bank: Bank, ctl, out: Constants) -> None:
+    """The input rows of the QP and the final guard, their stored bounds, and the thrust rule."""
+    st = ctl.settings
     ni = bank.input_rows.shape[0]
     out.arrays["bkc_in_rows"] = ("real", np.asarray(bank.input_rows, float) if ni else np.zeros((1, 3)))
     out.arrays["bkc_in_lo"] = ("real", np.asarray(bank.input_min, float) if ni else np.zeros(1))
     out.arrays["bkc_in_hi"] = ("real", np.asarray(bank.input_max, float) if ni else np.zeros(1))
+    lpt, w_min, w_max, inv = st.thrust_rule
     s = out.scalars
-    for name, key in (("W_MIN", "w_min"), ("W_MAX", "w_max"), ("LEVEL_PER_THRUST", "level_per_thrust"),
-                      ("INV_ROW_NORM", "inv_row_norm")):
-        s[f"BKC_{name}"] = f"BKC_R({real_literal(rt[key])})"
-    out.header["THRUST_AWARE"] = "1" if rt["thrust_aware"] else "0"
-    out.header["THRUST_MIN"] = real_literal(rt["thrust_range"][0])
-    out.header["THRUST_MAX"] = real_literal(rt["thrust_range"][1])
-    out.header["HOVER_THRUST"] = real_literal(rt["hover_thrust"])
+    for name, v in (("W_MIN", w_min), ("W_MAX", w_max), ("LEVEL_PER_THRUST", lpt), ("INV_ROW_NORM", inv)):
+        s[f"BKC_{name}"] = f"BKC_R({real_literal(v)})"
+    out.header["THRUST_AWARE"] = "1" if st.thrust_aware else "0"
+    out.header["THRUST_MIN"] = real_literal(st.thrust_range[0])
+    out.header["THRUST_MAX"] = real_literal(st.thrust_range[1])
+    out.header["HOVER_THRUST"] = real_literal(st.hover_thrust)
 
 
 def _selector_constants(bank: Bank, out: Constants) -> None:
@@ -151,33 +157,34 @@ def _selector_constants(bank: Bank, out: Constants) -> None:
                                     else ("BKC_R(HUGE_VAL)" if v > 0 else "BKC_R(-HUGE_VAL)"))
 
 
-def bank_constants(bank: Bank) -> Constants:
+def bank_constants(bank: Bank, *, settings: dict | None = None) -> Constants:
     """The constants of ``bank`` for the C library.
 
     Parameters
     ----------
     bank : Bank
+    settings : dict, optional
+        The solver's default tolerances (``primal_tol``, ``zero_tol``): the runtime's
+        :data:`bankc.runtime.activeset.DEFAULT_SETTINGS` unless given.
 
     Returns
     -------
     Constants
     """
-    N, Mr = bank.horizon, bank.n_controllers
+    Mr, nb = bank.n_controllers, bank.n_blocks
     ni, nc = bank.input_rows.shape[0], bank.state_rows.size
-    out = Constants(sizes=dict(N=N, MR=Mr, M=bank.n_points, NI=ni, NC=nc))
-    flat = {"H": (NU * N) ** 2, "F": NU * N * NX, "K0": NU * NX, "A": NX * NX, "B": NX * NU,
-            "Q": NX * NX, "R": NU * NU, "P": NX * NX}
-    for name, size in flat.items():
-        out.arrays[f"bkc_{name}"] = ("real", np.asarray(getattr(bank, name), float).reshape(Mr, size))
+    out = Constants(sizes=dict(N=bank.horizon, NB=nb, MR=Mr, M=bank.n_points, NI=ni, NC=nc))
     out.arrays["bkc_u_min"] = ("real", np.asarray(bank.u_min, float))
     out.arrays["bkc_u_max"] = ("real", np.asarray(bank.u_max, float))
-    rt = _runtime(bank)
-    _qp_constants(bank, rt, out)
-    _rotor_constants(bank, rt, out)
+    ctl = _runtime(bank)
+    _qp_constants(bank, ctl, out)
+    _rotor_constants(bank, ctl, out)
     _selector_constants(bank, out)
+    tol = dict(DEFAULT_SETTINGS, **(settings or {}))
     s = out.scalars
     s["BKC_SAME_WEIGHTS"] = "1" if same_weights(bank) else "0"
     s["BKC_BANK_LAM"] = f"BKC_R({real_literal(bank.lam)})"
-    s["BKC_BANK_MODE"] = f"BKC_MODE_{bank.mode.upper()}"  # the Bank holds one of SWITCHING_MODES
     s["BKC_BANK_HYSTERESIS"] = f"BKC_R({real_literal(bank.hysteresis)})"
+    s["BKC_DEFAULT_PRIMAL_TOL"] = real_literal(tol["primal_tol"])
+    s["BKC_DEFAULT_ZERO_TOL"] = real_literal(tol["zero_tol"])
     return out

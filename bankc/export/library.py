@@ -4,13 +4,11 @@
 
     DIR/
       PREFIX.h          the API: sizes, settings / result / workspace structs, functions
-      PREFIX.c          the step (the template c/bkc.c)
-      PREFIX_data.h/.c  the bank's constants (const arrays) and content digest
-      PREFIX_daqp.h     DAQP's API, every external function renamed PREFIX_<name>
-      PREFIX_daqp.c     DAQP's C files as one translation unit
-      daqp/             DAQP's headers, sources and LICENSE, as in its sdist (flattened)
+      PREFIX.c          the step and its QP solver (the template c/bkc.c)
+      PREFIX_data.h/.c  the bank's constants (const arrays), their CRC-32, the content digest
+      example.c         a program that flies the bank for a few steps
       Makefile          libPREFIX.a
-      README.md         what is here, how to build and call it, footprint, DAQP's origin
+      README.md         what is here, how to build and call it, footprint
 
 Nothing else is needed: ``cc -std=c99 -O2 -c DIR/*.c`` builds it (no include paths).
 """
@@ -18,7 +16,6 @@ Nothing else is needed: ``cc -std=c99 -O2 -c DIR/*.c`` builds it (no include pat
 from __future__ import annotations
 
 import math
-import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,27 +25,20 @@ import bankc
 from bankc import format as fmt
 from bankc.errors import BankcValueError
 from bankc.export import render
-from bankc.export.constants import Constants, bank_constants, real_literal
-from bankc.export.daqp_source import DaqpSource, daqp_source, external_symbols
+from bankc.export.constants import Constants, bank_constants, exportable_modes, real_literal
+from bankc.runtime.activeset import SINGLE_SETTINGS
 from bankc.runtime.read import Bank, load_bank
 
-__all__ = ["ExportResult", "export_bank", "write_daqp", "default_prefix", "PRECISIONS", "SINGLE_TOLERANCES"]
+__all__ = ["ExportResult", "export_bank", "export_mode", "default_prefix", "PRECISIONS",
+           "SINGLE_TOLERANCES", "library_files"]
 
 #: precision name -> (C type, size in bytes)
 PRECISIONS = {"double": ("double", 8), "single": ("float", 4)}
 
-#: DAQP settings of a single-precision export. With DAQP's defaults float32 solves cycle
-#: (EXIT_CYCLE: 27 on tuned.h5, 10 on tuned-odd.h5 in 20,000 sweep steps); pivot_tol 1e-5
-#: removes the cycling. primal_tol, measured with ``python -m tests.stress.export_equality
-#: --precision single --steps 20000`` (80,000 steps, the four committed banks, against the
-#: double-precision Python runtime): 3e-5: 66 solves end inexact (exit 4, 65 on the N = 20
-#: flight.h5), whose fallback plans put torques up to 2.69 N m off, 23 steps beyond
-#: 5e-4 N m; 1e-4: 10 inexact ends, 12 steps beyond 5e-4, at most 0.0158 N m; 3e-4: 3 and
-#: 28, 0.0157; 1e-3: 1 and 68, 0.0157. 1e-4 has the fewest torques beyond 5e-4 N m, and
-#: its worst case is as small as the others'. dual/zero/progress tolerances at float's resolution (DAQP's
-#: defaults, 1e-12..1e-14, lie below it).
-SINGLE_TOLERANCES = {"primal_tol": 1e-4, "dual_tol": 1e-6, "zero_tol": 1e-7, "pivot_tol": 1e-5,
-                     "progress_tol": 1e-7}
+#: Solver tolerances of a single-precision export (float's epsilon is 1.2e-7; the double
+#: defaults, 1e-6 and 1e-11, lie at or below its resolution):
+#: :data:`bankc.runtime.activeset.SINGLE_SETTINGS`.
+SINGLE_TOLERANCES = {k: v for k, v in SINGLE_SETTINGS.items() if k != "iter_limit"}
 
 
 @dataclass
@@ -61,12 +51,13 @@ class ExportResult:
     prefix : str
     precision : str
     files : list of Path
-        Every file written, DAQP's included.
+        Every file written.
     data_bytes : int
         Flash of the bank's constant arrays.
     data_breakdown : dict
         Array name -> bytes.
-    daqp : DaqpSource
+    mode : str
+        The switching mode the library's default settings run.
     digest : str
     measured : dict or None
         :func:`bankc.export.build.measure_footprint`, when asked for.
@@ -78,7 +69,7 @@ class ExportResult:
     files: list = field(default_factory=list)
     data_bytes: int = 0
     data_breakdown: dict = field(default_factory=dict)
-    daqp: DaqpSource | None = None
+    mode: str = "moves"
     digest: str = ""
     measured: dict | None = None
 
@@ -109,16 +100,36 @@ def _data_bytes(k: Constants, real_size: int) -> dict:
             for name, (kind, arr) in k.arrays.items()}
 
 
-def _header_values(bank: Bank, precision: str, digest: tuple, src: DaqpSource, k: Constants,
-                   prefix: str) -> dict:
+def export_mode(bank: Bank, mode: str | None = None) -> str:
+    """The switching mode an export runs by default: ``mode``, else the bank's; refused when
+    the C library does not run it (:func:`bankc.export.constants.exportable_modes`).
+
+    Raises
+    ------
+    BankcValueError
+        One line naming the mode, why, and what to choose instead.
+    """
+    chosen = bank.mode if mode is None else str(mode)
+    allowed = exportable_modes(bank)
+    if chosen not in allowed:
+        why = ("re-condenses and refactorizes the QP at every switch step (14-20x a steady step)"
+               if chosen in ("models", "weights") else "is not a switching mode")
+        where = "the bank's switching mode" if mode is None else "mode"
+        raise BankcValueError(f"{where} {chosen!r} {why}: the C library runs {' or '.join(map(repr, allowed))}; "
+                              "export with --mode moves (blended first moves)")
+    return chosen
+
+
+def _header_values(bank: Bank, precision: str, digest: tuple, k: Constants, prefix: str, mode: str) -> dict:
     """The ``@NAME@`` values of the templates (filled after the prefix is applied)."""
     single = precision == "single"
-    note = (f" with the single-precision tolerances of {prefix}_data.h" if single else "")
+    note = (f" (single precision: primal_tol {SINGLE_TOLERANCES['primal_tol']:g}, zero_tol "
+            f"{SINGLE_TOLERANCES['zero_tol']:g})" if single else "")
     vals = dict(BANKC_VERSION=bankc.__version__, BANK_FILE=bank.file, DIGEST=digest[0],
                 DIGEST_ALGO=digest[1], PRECISION=f"{precision} ({PRECISIONS[precision][0]})",
-                DAQP_VERSION=src.version, SINGLE="1" if single else "0",
-                REAL=PRECISIONS[precision][0], LAM=real_literal(bank.lam), MODE_NAME=bank.mode,
-                HYSTERESIS=real_literal(bank.hysteresis), SINGLE_NOTE=note)
+                SINGLE="1" if single else "0", REAL=PRECISIONS[precision][0], LAM=real_literal(bank.lam),
+                MODE_NAME=mode, HYSTERESIS=real_literal(bank.hysteresis), SINGLE_NOTE=note,
+                MODES_AVAILABLE=", ".join(exportable_modes(bank)))
     vals.update({key: str(v) for key, v in k.sizes.items()})
     vals.update(k.header)
     return vals
@@ -129,35 +140,8 @@ def _write(path: Path, text: str, files: list) -> None:
     files.append(path)
 
 
-def _copy_daqp(src: DaqpSource, folder: Path, files: list) -> list[str]:
-    folder.mkdir(parents=True, exist_ok=True)
-    names = []
-    for p in src.headers + src.sources:
-        if (folder / p.name).exists() and p.name in names:
-            raise BankcValueError(f"DAQP file {p.name} appears twice in {src.root}")
-        shutil.copyfile(p, folder / p.name)
-        files.append(folder / p.name)
-        names.append(p.name)
-    shutil.copyfile(src.root / "LICENSE", folder / "LICENSE")
-    files.append(folder / "LICENSE")
-    return [p.name for p in src.sources]
-
-
-def write_daqp(directory, prefix: str, precision: str, src: DaqpSource) -> list:
-    """DAQP's part of an export (``daqp/``, ``PREFIX_daqp.h``, ``PREFIX_daqp.c``): the same for
-    every bank of one prefix and precision. Returns the files written."""
-    out = Path(directory)
-    files: list = []
-    sources = _copy_daqp(src, out / render.DAQP_FOLDER, files)
-    for name, text in (("bkc_daqp.h", render.daqp_header(external_symbols(src), precision == "single",
-                                                         src.version)),
-                       ("bkc_daqp.c", render.daqp_unit(sources, src.version, src.origin))):
-        _write(out / render.apply_prefix(name, prefix), render.apply_prefix(text, prefix), files)
-    return files
-
-
 def export_bank(bank, directory, *, precision: str = "double", prefix: str | None = None,
-                daqp=None, measure: bool = False) -> ExportResult:
+                mode: str | None = None, measure: bool = False) -> ExportResult:
     """Write the C library of a bank.
 
     Parameters
@@ -168,11 +152,12 @@ def export_bank(bank, directory, *, precision: str = "double", prefix: str | Non
     precision : {"double", "single"}
     prefix : str, optional
         Prefix of every external symbol and file name; default :func:`default_prefix`.
-    daqp : str or os.PathLike or DaqpSource, optional
-        DAQP's sources (see :func:`bankc.export.daqp_source.daqp_source`).
+    mode : str, optional
+        Switching mode of the library's default settings (:func:`export_mode`); default: the
+        bank's.
     measure : bool
-        Compile the library once to measure code, workspace and heap (needs a C compiler;
-        skipped without one); the README and :attr:`ExportResult.measured` then hold them.
+        Compile the library once to measure code and workspace (needs a C compiler; skipped
+        without one); the README and :attr:`ExportResult.measured` then hold them.
 
     Returns
     -------
@@ -181,24 +166,23 @@ def export_bank(bank, directory, *, precision: str = "double", prefix: str | Non
     Raises
     ------
     BankcValueError
-        A bad precision or prefix.
-    DaqpSourceError
-        DAQP's sources could not be had.
+        A bad precision, prefix or mode.
     """
     if not isinstance(bank, Bank):
         bank = load_bank(bank)
     if precision not in PRECISIONS:
         raise BankcValueError(f"precision must be one of {sorted(PRECISIONS)}, got {precision!r}")
     prefix = _checked_prefix(default_prefix(bank) if prefix is None else str(prefix))
-    src = daqp if isinstance(daqp, DaqpSource) else daqp_source(daqp)
+    mode = export_mode(bank, mode)
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
-    k = bank_constants(bank)
+    k = bank_constants(bank, settings=SINGLE_TOLERANCES if precision == "single" else None)
+    k.scalars["BKC_BANK_MODE"] = f"BKC_MODE_{mode.upper()}"
     digest = _digest(bank)
-    files = _write_library(out, prefix, precision, bank, k, digest, src)
+    files = _write_library(out, prefix, precision, bank, k, digest, mode)
     breakdown = _data_bytes(k, PRECISIONS[precision][1])
     result = ExportResult(directory=out, prefix=prefix, precision=precision, files=files,
-                          data_bytes=sum(breakdown.values()), data_breakdown=breakdown, daqp=src,
+                          data_bytes=sum(breakdown.values()), data_breakdown=breakdown, mode=mode,
                           digest=digest[0])
     from bankc.export.readme import example, makefile, readme
 
@@ -214,18 +198,23 @@ def export_bank(bank, directory, *, precision: str = "double", prefix: str | Non
 
 
 def _checked_prefix(prefix: str) -> str:
-    if not render.PREFIX_PATTERN.fullmatch(prefix) or prefix.lower().startswith("daqp"):
+    if not render.PREFIX_PATTERN.fullmatch(prefix):
         raise BankcValueError(f"prefix {prefix!r} must be a C identifier of letters, digits and single "
-                              "underscores (at most 24 characters before the first one), not "
-                              "starting with 'daqp'")
+                              "underscores (at most 24 characters before the first one)")
     return prefix
 
 
+def library_files(prefix: str) -> list[str]:
+    """The names of the files an export of ``prefix`` writes."""
+    return [f"{prefix}.h", f"{prefix}.c", f"{prefix}_data.h", f"{prefix}_data.c", "example.c",
+            "Makefile", "README.md"]
+
+
 def _write_library(out: Path, prefix: str, precision: str, bank: Bank, k: Constants, digest: tuple,
-                   src: DaqpSource) -> list:
-    """The step, its header, the bank's constants and DAQP's part; returns the files written."""
+                   mode: str) -> list:
+    """The step, its header and the bank's constants; returns the files written."""
     files: list = []
-    values = _header_values(bank, precision, digest, src, k, prefix)
+    values = _header_values(bank, precision, digest, k, prefix, mode)
 
     def emit(name: str, text: str) -> None:
         _write(out / render.apply_prefix(name, prefix), render.fill(render.apply_prefix(text, prefix),
@@ -233,9 +222,9 @@ def _write_library(out: Path, prefix: str, precision: str, bank: Bank, k: Consta
 
     emit("bkc.h", render.template("bkc.h"))
     emit("bkc.c", render.template("bkc.c"))
-    emit("bkc_data.h", render.data_header(k, SINGLE_TOLERANCES if precision == "single" else None))
-    emit("bkc_data.c", render.data_source(k, digest[0], src.version))
-    return files + write_daqp(out, prefix, precision, src)
+    emit("bkc_data.h", render.data_header(k))
+    emit("bkc_data.c", render.data_source(k, digest[0], precision == "single"))
+    return files
 
 
 def kib(n: float) -> str:

@@ -30,11 +30,14 @@ units of the LDP)::
 
 a partial step drops the blocking constraint and tries p again; a full step adds p. At
 the optimum z is recomputed as the least-norm point of the active equalities,
-z = C_A' G b_A, so the result does not carry the rounding of the path. When U_free is
+z = C_A' (C_A C_A')^-1 b_A = Q R^-T b_A by a fresh QR factorization C_A' = Q R, so the
+result does not carry the rounding of the path. When U_free is
 feasible (the median step of a flight) the answer is U_free after one scan of the rows and
 no iteration. (This module keeps ``G`` as an explicit inverse, bordered when a row joins and
-formed afresh when one leaves; the C library keeps a QR factorization of C_A' updated by
-Givens rotations. Both give the same r and d up to rounding.)
+formed afresh when one leaves, and refines r and d once per iteration, r += G C_A d; the C
+library keeps a QR factorization of C_A' updated by Givens rotations. Both give the same r
+and d up to rounding: without the refinement, steps with rates of 1e5 rad/s drifted
+into a false EXIT_INFEASIBLE.)
 
 **The last active set, checked first.** Consecutive steps of a flight mostly share their
 active set (a saturated torque stays saturated). Before the method runs, the active set
@@ -142,6 +145,8 @@ class ActiveSetQP:
         self._C_A = np.zeros((n, n))
         self._G = np.zeros((n, n))
         self._outer = np.zeros((n, n))
+        self._Q = np.zeros((n, n))
+        self._Rq = np.zeros((n, n))
         self._lam = np.zeros(n)
         self._z = np.zeros(n)
         self._w = np.zeros(self.m)
@@ -238,6 +243,9 @@ class ActiveSetQP:
                 CA = C_A[:k]
                 r = G[:k, :k] @ (CA @ c)
                 d = c - r @ CA
+                e = G[:k, :k] @ (CA @ d)  # one refinement: d off the normals to rounding
+                r += e
+                d -= e @ CA
                 pos = r > zero
                 if pos.any():
                     ratios = np.where(pos, lam[:k] / np.where(pos, r, 1.0), math.inf)
@@ -286,12 +294,13 @@ class ActiveSetQP:
         if k:  # the least-norm point of the active equalities, z = C_A' (C_A C_A')^-1 b_A
             a = act[:k]
             b_A = np.where(sides[:k] > 0, b_up[a], -b_lo[a])
-            CA = C_A[:k]
-            try:
-                G[:k, :k] = np.linalg.inv(CA @ CA.T)  # afresh: the next solve's check reads it
+            try:  # by a QR factorization C_A' = Q R (the Gram matrix would square its condition)
+                Q, Rq = np.linalg.qr(C_A[:k].T)
+                z = Q @ np.linalg.solve(Rq.T, b_A)
             except np.linalg.LinAlgError:
                 return U_free, EXIT_NUMERICAL, it
-            z = (G[:k, :k] @ b_A) @ CA
+            self._Q[:, :k] = Q  # the next solve's check reads them
+            self._Rq[:k, :k] = Rq
         U = U_free + self.Rinv @ z
         if not np.all(np.isfinite(U)):
             return U_free, EXIT_NUMERICAL, it
@@ -304,14 +313,18 @@ class ActiveSetQP:
         if not k:
             return None
         self.forget()
-        # C_A[:k] holds their normals and G[:k, :k] the inverse of their Gram matrix
+        # C_A[:k] holds their normals and Q[:, :k] R[:k, :k] their QR factorization C_A' = Q R
         a, sides, CA = self._act[:k], self._sides[:k], self._C_A[:k]
         b_A = np.where(sides > 0, b_up[a], -b_lo[a])
-        lam = self._G[:k, :k] @ b_A
-        np.negative(lam, out=lam)
-        if not np.all(lam >= -zero):  # also False for NaN
+        Rq = self._Rq[:k, :k]
+        try:
+            y = np.linalg.solve(Rq.T, b_A)
+            lam = np.linalg.solve(Rq, y)  # -lambda = (C_A C_A')^-1 b_A
+        except np.linalg.LinAlgError:
             return None
-        z = -(lam @ CA)
+        if not np.all(lam <= zero):  # every lambda >= 0; also False for NaN
+            return None
+        z = self._Q[:, :k] @ y  # z = -C_A' lambda
         if not np.max(np.abs(CA @ z - b_A)) <= tol:  # the active rows hold with equality
             return None
         w, v = self._w, self._v_lo

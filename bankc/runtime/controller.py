@@ -155,7 +155,9 @@ class MMPC:
         keys raise.
     backend : {"python", "c"}
         ``"c"``: the same step compiled from ``bankc export`` (needs cffi and a C
-        compiler; see :class:`bankc.export.cbackend.CMMPC`).
+        compiler; see :class:`bankc.export.cbackend.CMMPC`). Backends other than
+        ``"python"`` are found through the entry-point group ``bankc.backends`` (the full
+        distribution registers ``"c"``), so the flight runtime imports no code generator.
 
     Notes
     -----
@@ -179,16 +181,15 @@ class MMPC:
     """
 
     def __new__(cls, *args, backend: str = "python", **kwargs):
-        if backend == "c" and cls is MMPC:  # the exported C step (bankc.export.cbackend)
-            from bankc.export.cbackend import CMMPC
-            cls = CMMPC
+        if backend != "python" and cls is MMPC:  # a registered backend (module docstring)
+            cls = _backend(backend)
         return super().__new__(cls)
 
     def __init__(self, bank, *, solver: str = "bankc", lam: float | None = None,
                  mode: str | None = None, hysteresis: float | None = None,
                  solver_settings: dict | None = None, backend: str = "python"):
         if backend != "python":
-            raise ValueError(f"unknown backend {backend!r}; choose 'python' or 'c' (MMPC only)")
+            raise ValueError(f"backend {backend!r} is MMPC's only (LMPC and subclasses run in Python)")
         self.bank = bank = _as_bank(bank)
         lam, mode, hysteresis = check_options(bank, lam, mode, hysteresis)
         self.settings = st = Settings.of(bank, solver=solver, lam=lam, mode=mode, hysteresis=hysteresis)
@@ -467,6 +468,22 @@ class MMPC:
     def _invalid(self) -> StepResult:
         return StepResult(np.array(self.settings.u_safe), self._switch.active, False, Status.INVALID_INPUT, 0,
                           self._selector.grid_point, False, "not solved")
+
+
+#: The entry-point group where other distributions register MMPC backends (name -> class).
+BACKEND_GROUP = "bankc.backends"
+
+
+def _backend(name: str):
+    """The MMPC subclass registered as backend ``name`` (raises ValueError if none is)."""
+    from importlib.metadata import entry_points
+
+    found = [ep for ep in entry_points(group=BACKEND_GROUP) if ep.name == name]
+    if not found:
+        known = sorted({"python"} | {ep.name for ep in entry_points(group=BACKEND_GROUP)})
+        raise ValueError(f"unknown backend {name!r}; choose one of {', '.join(map(repr, known))} "
+                         "(\"c\" comes with the full bankc distribution)")
+    return found[0].load()
 
 
 def _as_bank(bank) -> Bank:

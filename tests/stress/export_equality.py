@@ -6,19 +6,20 @@ controller borders (soft switches, blended QPs) with a collective thrust that is
 (hover), varies around hover or lies outside what the rotors produce (or is NaN/Inf),
 segments of the hostile inputs of
 :mod:`tests.stress.flight` (NaN/Inf, huge rates, pitch at and beyond +-90 deg, wrapped roll,
-reference jumps, ties, denormals, rates in x_ref), and DAQP failures injected at random
+reference jumps, ties, denormals, rates in x_ref), and solver failures injected at random
 steps into both, one code or a burst (every failing exit flag of
-:data:`bankc.runtime.DAQP_STATUS` and an unknown one; Python through
-``tests/helpers/solvers.py``'s FlakyDaqp, C through its fault hook, both wrecking the
-real workspace). Each bank runs under its own switching settings and under variations
-(mode "weights", hysteresis, another lambda), which the C library takes at init.
+:data:`bankc.runtime.ACTIVESET_STATUS` and an unknown one; Python through
+``tests/helpers/solvers.py``'s FlakyBankc, C through its fault hook, both planting a wrong
+remembered active set). Each bank runs in the switching modes the C library runs for it
+(mode "moves"; "weights" where the controllers share P, Q, R), and with another hysteresis
+and lambda, which the C library takes at init.
 
 Compared every step: status, controller, grid point, switching and envelope flags, solver
 status (identical), and ``|u_C - u_Python|_inf``: double precision at most :data:`TOLERANCE`
 N m, times ``max(1, |rate error|_inf / RATE_SCALE)`` for rate errors beyond
-:data:`RATE_SCALE` rad/s. Why the factor: q = F e0 is summed in another order by numpy's
+:data:`RATE_SCALE` rad/s. Why the factor: V_free = K e0 is summed in another order by numpy's
 BLAS (vectorized, fused multiply-adds) than by the C loop; the two differ in the last bit,
-which the QP passes on to U scaled by |F e0|, so at rate errors of 1e4..1e6 rad/s (a hostile
+which the QP passes on scaled by |K e0|, so at rate errors of 1e4..1e6 rad/s (a hostile
 input family) the torques differ by up to ~1e-8 N m. Iteration counts are compared and
 reported too (not required).
 
@@ -56,9 +57,10 @@ BANKS = ("tuned", "paper", "tuned-odd", "flight")
 #: QP to rounding at 1e4 rad/s); see bankc.export.library.SINGLE_TOLERANCES.
 TOLERANCE = {"double": 1e-9, "single": 5e-4}
 RATE_SCALE = 1e2  # rad/s: above, the tolerance grows with the rate error (module docstring)
-#: switching settings of the runs: (label, MMPC keyword arguments); the bank's first
-VARIANTS = (("bank", {}), ("weights", {"mode": "weights"}),
-            ("hysteresis", {"hysteresis": 0.03, "lam": 0.3}))
+#: switching settings of the runs: (label, MMPC keyword arguments). The C library runs mode
+#: "moves" (and "weights" where the controllers share P, Q, R: see exportable_modes)
+VARIANTS = (("moves", {"mode": "moves"}), ("weights", {"mode": "weights"}),
+            ("hysteresis", {"mode": "moves", "hysteresis": 0.03, "lam": 0.3}))
 FIELDS = ("status", "controller", "grid_point", "switching", "in_envelope", "solver_status")
 
 
@@ -101,7 +103,7 @@ class Inputs:
         ops = np.asarray(bank.operating_points)
         self.reach = np.abs(ops).max(axis=0) + 0.15  # a little beyond the envelope
         self.left, self.kind, self.k = 0, "sweep", 0
-        self.failures = fault_campaign.FAILURES["daqp"]
+        self.failures = fault_campaign.FAILURES["bankc"]
 
     def _segment(self) -> None:
         rng = self.rng
@@ -202,12 +204,16 @@ def compare(bank, steps: int, seed: int, settings: dict, precision: str = "doubl
 
 
 def campaign(banks, steps: int, seed: int = 16, precision: str = "double", variants=VARIANTS):
-    """Rows (bank, variant, Tally): ``steps`` per bank, split over the variants."""
+    """Rows (bank, variant, Tally): ``steps`` per bank, split over the variants the C library
+    runs for it."""
+    from bankc.export.constants import exportable_modes
+
     rows = []
     for b, name in enumerate(banks):
         bank = load_bank(ROOT / "banks" / f"{name}.h5")
-        for v, (label, kw) in enumerate(variants):
-            n = steps // len(variants) + (steps % len(variants) if v == 0 else 0)
+        runnable = [(label, kw) for label, kw in variants if kw.get("mode", bank.mode) in exportable_modes(bank)]
+        for v, (label, kw) in enumerate(runnable):
+            n = steps // len(runnable) + (steps % len(runnable) if v == 0 else 0)
             rows.append((name, label, compare(bank, n, seed + 10 * b + v, kw, precision)))
     return rows
 

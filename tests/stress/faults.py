@@ -26,20 +26,21 @@ import numpy as np
 
 from bankc.compile.config import load_config
 from bankc.errors import Status
-from bankc.runtime import CLARABEL_STATUS, DAQP_STATUS, MMPC, load_bank
+from bankc.runtime import ACTIVESET_STATUS, CLARABEL_STATUS, DAQP_STATUS, MMPC, load_bank
 from bankc.sim.plant import Plant
 from bankc.sim.vehicle import Vehicle
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests"))
-from helpers.solvers import FlakyClarabel, FlakyDaqp  # noqa: E402
+from helpers.solvers import FlakyBankc, FlakyClarabel, FlakyDaqp  # noqa: E402
 
 #: Failure codes per backend: every code its table maps to a fallback, and one it does not know.
 FAILURES = {
+    "bankc": [c for c, (_, s) in ACTIVESET_STATUS.items() if s is not Status.OK] + [-99],
     "daqp": [c for c, (_, s) in DAQP_STATUS.items() if s is not Status.OK] + [-99],
     "clarabel": [n for n, s in CLARABEL_STATUS.items() if s is not Status.OK] + ["Weird"],
 }
-TOLERANCE = {"daqp": 1e-9, "clarabel": 1e-7}  # N m: recovered torque vs the twin's
+TOLERANCE = {"bankc": 1e-9, "daqp": 1e-9, "clarabel": 1e-7}  # N m: recovered torque vs the twin's
 REFERENCE = np.radians([40.0, -25.0, 10.0])
 
 
@@ -49,7 +50,10 @@ def arm(ctl: MMPC) -> list:
     pending: list = []
     qps = [w.qp for w in ctl.workspaces] + ([ctl.blend.qp] if ctl.blend is not None else [])
     for qp in qps:
-        if ctl.solver == "daqp":
+        if ctl.solver == "bankc":
+            qp.solver = FlakyBankc(qp.solver, [])
+            qp.solver.flags = pending
+        elif ctl.solver == "daqp":
             qp.model = FlakyDaqp(qp.model, [])
             qp.model.flags = pending
         else:  # a Clarabel reset builds a new solver: wrap each new one too
@@ -63,8 +67,9 @@ def arm(ctl: MMPC) -> list:
 
 
 def expected_name(solver: str, code) -> str:
-    if solver == "daqp":
-        return DAQP_STATUS[code][0] if code in DAQP_STATUS else f"EXIT_UNKNOWN({code})"
+    if solver in ("bankc", "daqp"):
+        table = ACTIVESET_STATUS if solver == "bankc" else DAQP_STATUS
+        return table[code][0] if code in table else f"EXIT_UNKNOWN({code})"
     return code
 
 
@@ -118,7 +123,7 @@ def campaign(bank_name: str, solvers, ats, bursts, steps: int | None = None):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--banks", nargs="+", default=["tuned", "paper", "flight"])
-    ap.add_argument("--solvers", nargs="+", default=["daqp", "clarabel"])
+    ap.add_argument("--solvers", nargs="+", default=["bankc", "daqp", "clarabel"])
     ap.add_argument("--at", nargs="+", type=int, default=[5, 20, 60], help="steps at which to inject")
     ap.add_argument("--burst", nargs="+", type=int, default=[1, 6],
                     help="failures in a row (N + 1 = 6 reaches the gain fallback on N = 5 banks)")

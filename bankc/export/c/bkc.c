@@ -2,16 +2,16 @@
  *
  * Mirrors bankc.runtime statement by statement, so that both give the same statuses,
  * controllers and torques: the step (controller.py), the selector (selector.py), the
- * switching schedule (softswitch.py), the QP workspaces and the order of every DAQP call
- * (qp.py and the daqp package's Model.setup / update / solve).
+ * switching schedules (softswitch.py) and the QP solver (activeset.py: the same exit flags,
+ * the same choice of row to add and to drop, the last active set checked first). The
+ * Python solver keeps (C_A C_A')^-1; this one a QR factorization C_A' = J R updated by Givens
+ * rotations: both give the same multipliers and steps up to rounding.
  */
 #include <math.h>
-#include <stdlib.h>
 #include <string.h>
 
 #include "bkc.h"
 #include "bkc_data.h"
-#include "bkc_daqp.h"
 
 #if BKC_SINGLE
 #define BKC_FMOD fmodf
@@ -19,28 +19,22 @@
 #define BKC_HYPOT hypotf
 #define BKC_RINT rintf
 #define BKC_POW powf
+#define BKC_FABS fabsf
 #else
 #define BKC_FMOD fmod
 #define BKC_SQRT sqrt
 #define BKC_HYPOT hypot
 #define BKC_RINT rint
 #define BKC_POW pow
+#define BKC_FABS fabs
 #endif
-#define BKC_R(x) ((bkc_real)(x))
 #define BKC_PI BKC_R(3.141592653589793)
 #define BKC_TWO_PI BKC_R(6.283185307179586)
 #define BKC_HALF_PI BKC_R(1.5707963267948966)
 #define BKC_EMAX BKC_R(1e6)   /* largest accepted |x - x_ref| entry (rad/s) */
-#define BKC_QP_INPUT_ROWS (BKC_NV + BKC_NI * BKC_N)  /* first state-row bound */
-
-/* one DAQP problem and workspace (what daqp.Model holds) */
-typedef struct {
-    DAQPProblem problem;
-    DAQPWorkspace work;
-    DAQPSettings settings;
-} bkc_daqp_t;
-
-#define BKC_DAQP(q) ((bkc_daqp_t *)(q)->daqp)
+#define BKC_INF BKC_R(1e30)   /* the solvers' infinity */
+#define BKC_ROW_IN BKC_NV                        /* first input row */
+#define BKC_ROW_STATE (BKC_NV + BKC_NI * BKC_NB) /* first state row */
 
 /* ---- angles ---------------------------------------------------------------------------- */
 
@@ -72,7 +66,7 @@ static bkc_real bkc_distance(bkc_real roll, bkc_real pitch, int m)
 static bkc_real bkc_axis_dist(const bkc_axis *ax, bkc_real a, int i)
 {
     bkc_real d = a - ax->values[i];
-    return ax->periodic ? fabs(bkc_wrap(d)) : fabs(d);
+    return ax->periodic ? BKC_FABS(bkc_wrap(d)) : BKC_FABS(d);
 }
 
 /* _Axis.nearest: index of the sorted value nearest to a */
@@ -154,277 +148,460 @@ static int bkc_select(bkc_workspace *ws, bkc_real roll, bkc_real pitch, int *ins
     return m;
 }
 
-/* ---- soft switching (softswitch.py) ------------------------------------------------------- */
+/* ---- switching schedules (softswitch.py) ------------------------------------------------- */
 
 #define BKC_SW_CAP (BKC_N + 1)   /* switches alive at once, before the finished are dropped */
 
-static void bkc_fold_weights(bkc_workspace *ws, long k);
-
-/* SoftSwitch.update: 1 while a switch is in progress (then ws->sw.W holds the stage weights) */
-static int bkc_switch_update(bkc_workspace *ws, long k, int target)
+/* SoftSwitch.update (mode "weights"): 1 while a switch is in progress */
+static int bkc_switch_weights(bkc_switch *sw, long k, int target)
 {
     int j, dead = -1;
     long s;
-    if (ws->sw.current < 0) {
-        ws->sw.base = ws->sw.current = target;
-    } else if (target != ws->sw.current) {
-        j = (ws->sw.head + ws->sw.count) % BKC_SW_CAP;
-        ws->sw.start[j] = k;
-        ws->sw.target[j] = target;
-        ws->sw.count++;
-        ws->sw.current = target;
+    if (sw->current < 0) {
+        sw->base = sw->current = target;
+    } else if (target != sw->current) {
+        j = (sw->head + sw->count) % BKC_SW_CAP;
+        sw->start[j] = k;
+        sw->target[j] = target;
+        sw->count++;
+        sw->current = target;
     }
-    if (ws->sw.count == 0) return 0;
-    for (j = ws->sw.count - 1; j >= 0; j--) {  /* the newest finished one: it and all older go */
-        s = k - ws->sw.start[(ws->sw.head + j) % BKC_SW_CAP];
-        if (s >= BKC_N || !ws->sw.alive[s]) {
+    if (sw->count == 0) return 0;
+    for (j = sw->count - 1; j >= 0; j--) {  /* the newest finished one: it and all older go */
+        s = k - sw->start[(sw->head + j) % BKC_SW_CAP];
+        if (s >= BKC_N || !sw->alive[s]) {
             dead = j;
             break;
         }
     }
     if (dead >= 0) {
-        ws->sw.base = ws->sw.target[(ws->sw.head + dead) % BKC_SW_CAP];
-        ws->sw.head = (ws->sw.head + dead + 1) % BKC_SW_CAP;
-        ws->sw.count -= dead + 1;
-        if (ws->sw.count == 0) return 0;
+        sw->base = sw->target[(sw->head + dead) % BKC_SW_CAP];
+        sw->head = (sw->head + dead + 1) % BKC_SW_CAP;
+        sw->count -= dead + 1;
+        if (sw->count == 0) return 0;
     }
-    if (ws->blend) bkc_fold_weights(ws, k);
     return 1;
 }
 
-/* the stage weights W (N+1, Mr) of the switches in progress, folded oldest first */
-static void bkc_fold_weights(bkc_workspace *ws, long k)
+/* FirstMoveSwitch.update (mode "moves"): 1 while a switch is in progress (source, alpha) */
+static int bkc_switch_moves(bkc_switch *sw, long k, int target, bkc_real *alpha)
 {
-    int i, c, j, t, cur = 0;
-    const int L = BKC_N + 1;
-    bkc_real *buf[2];
-    const bkc_real *alpha, *beta;
-    buf[0] = ws->sw.W;
-    buf[1] = ws->sw.W_spare;
-    memset(ws->sw.W, 0, sizeof ws->sw.W);
-    if (ws->sw.count == 1) {  /* w = alpha e_base + beta e_c */
-        long s = k - ws->sw.start[ws->sw.head];
-        c = ws->sw.target[ws->sw.head];
-        for (i = 0; i < L; i++) ws->sw.W[i * BKC_MR + ws->sw.base] = ws->sw.alpha[s * L + i];
-        for (i = 0; i < L; i++) ws->sw.W[i * BKC_MR + c] = ws->sw.beta[s * L + i];
-        return;
+    long s;
+    if (sw->current < 0) {
+        sw->current = target;
+    } else if (target != sw->current) {
+        sw->source = sw->current;
+        sw->current = target;
+        sw->start[0] = k;
+        sw->on = 1;
     }
-    for (i = 0; i < L; i++) ws->sw.W[i * BKC_MR + ws->sw.base] = BKC_R(1.0);
-    for (j = 0; j < ws->sw.count; j++) {  /* w <- alpha w + beta e_c */
-        t = (ws->sw.head + j) % BKC_SW_CAP;
-        alpha = ws->sw.alpha + (k - ws->sw.start[t]) * L;
-        beta = ws->sw.beta + (k - ws->sw.start[t]) * L;
-        for (i = 0; i < L; i++)
-            for (c = 0; c < BKC_MR; c++) buf[1 - cur][i * BKC_MR + c] = alpha[i] * buf[cur][i * BKC_MR + c];
-        cur = 1 - cur;
-        c = ws->sw.target[t];
-        for (i = 0; i < L; i++) buf[cur][i * BKC_MR + c] += beta[i];
+    if (!sw->on) return 0;
+    s = k - sw->start[0];
+    if (s >= BKC_N || sw->alpha[s] == 0) {
+        sw->on = 0;
+        return 0;
     }
-    if (cur) memcpy(ws->sw.W, ws->sw.W_spare, sizeof ws->sw.W);
+    *alpha = sw->alpha[s];
+    return 1;
 }
 
-/* ---- the blended QP (controller.py _blended_qp, qp.py Condenser) ---------------------------- */
+/* ---- the QP solver (activeset.py) ---------------------------------------------------------- */
 
-/* out (rows x cols) = sum_c w[c] X_c over the controllers with a non-zero weight */
-static void bkc_weighted_sum(const bkc_real *w, const bkc_real *X, int size, bkc_real *out)
-{
-    int c, i;
-    for (i = 0; i < size; i++) out[i] = 0;
-    for (c = 0; c < BKC_MR; c++) {
-        if (w[c] == 0) continue;
-        for (i = 0; i < size; i++) out[i] += w[c] * X[c * size + i];
-    }
-}
+/* index of R^-1[i][j], j >= i, in the packed upper triangle (row by row) */
+#define BKC_RI(i, j) ((i) * BKC_NV - (i) * ((i) - 1) / 2 + (j) - (i))
 
-/* Phi, Gamma of the stage models: e_{i+1} = A_i e_i + B_i u_i */
-static void bkc_condense_models(bkc_workspace *ws, const bkc_real *A_seq, int A_step,
-                                const bkc_real *B_seq, int B_step)
+/* y = R^-1 z */
+static void bkc_rinv_times(const bkc_real *Ri, const bkc_real *z, bkc_real *y)
 {
-    int i, r, j, a, b;
+    int i, j;
     bkc_real acc;
-    const int nv = BKC_NV;
-    memset(ws->blended.Gamma, 0, sizeof ws->blended.Gamma);
-    memcpy(ws->blended.Phi, A_seq, 36 * sizeof(bkc_real));
-    for (r = 0; r < 6; r++)
-        for (j = 0; j < 3; j++) ws->blended.Gamma[r * nv + j] = B_seq[r * 3 + j];
-    for (i = 1; i < BKC_N; i++) {
-        const bkc_real *A = A_seq + i * A_step, *B = B_seq + i * B_step;
-        for (a = 0; a < 6; a++) {
-            for (b = 0; b < 6; b++) {  /* Phi_i = A_i Phi_{i-1} */
-                acc = 0;
-                for (r = 0; r < 6; r++) acc += A[a * 6 + r] * ws->blended.Phi[(6 * (i - 1) + r) * 6 + b];
-                ws->blended.Phi[(6 * i + a) * 6 + b] = acc;
+    for (i = 0; i < BKC_NV; i++) {
+        const bkc_real *row = Ri + BKC_RI(i, i);
+        acc = 0;
+        for (j = i; j < BKC_NV; j++) acc += row[j - i] * z[j];
+        y[i] = acc;
+    }
+}
+
+/* w = c_i' z of every row, from y = R^-1 z: simple bounds s_j y_j, input rows s g' y_b,
+   state rows their stored unit rows */
+static void bkc_row_values(int c, const bkc_real *z, const bkc_real *y, bkc_real *w)
+{
+    const bkc_real *s = bkc_scale[c];
+    int i, b, r, j;
+    for (i = 0; i < BKC_NV; i++) w[i] = s[i] * y[i];
+    for (b = 0; b < BKC_NB; b++)
+        for (r = 0; r < BKC_NI; r++) {
+            i = BKC_ROW_IN + b * BKC_NI + r;
+            w[i] = s[i] * (bkc_in_rows[r][0] * y[3 * b] + bkc_in_rows[r][1] * y[3 * b + 1]
+                           + bkc_in_rows[r][2] * y[3 * b + 2]);
+        }
+#if BKC_NC > 0
+    for (r = 0; r < BKC_NC; r++) {
+        bkc_real acc = 0;
+        for (j = 0; j < BKC_NV; j++) acc += bkc_state_unit[c][r * BKC_NV + j] * z[j];
+        w[BKC_ROW_STATE + r] = acc;
+    }
+#else
+    (void)z;
+    (void)j;
+#endif
+}
+
+/* a_i' V of every row (the bounds' offsets at the unconstrained plan) */
+static void bkc_row_offsets(int c, const bkc_real *V, bkc_real *out)
+{
+    int i, b, r, j;
+    for (i = 0; i < BKC_NV; i++) out[i] = V[i];
+    for (b = 0; b < BKC_NB; b++)
+        for (r = 0; r < BKC_NI; r++)
+            out[BKC_ROW_IN + b * BKC_NI + r] = bkc_in_rows[r][0] * V[3 * b] + bkc_in_rows[r][1] * V[3 * b + 1]
+                                               + bkc_in_rows[r][2] * V[3 * b + 2];
+#if BKC_NC > 0
+    for (r = 0; r < BKC_NC; r++) {
+        bkc_real acc = 0;
+        for (j = 0; j < BKC_NV; j++) acc += bkc_state_A[c][r * BKC_NV + j] * V[j];
+        out[BKC_ROW_STATE + r] = acc;
+    }
+#else
+    (void)c;
+    (void)j;
+#endif
+}
+
+/* the signed unit normal of row p: side * s_p (R^-T a_p) */
+static void bkc_unit_row(int c, int p, bkc_real side, bkc_real *out)
+{
+    const bkc_real *Ri = bkc_rinv[c];
+    bkc_real s = side * bkc_scale[c][p];
+    int j, a;
+    for (j = 0; j < BKC_NV; j++) out[j] = 0;
+    if (p < BKC_ROW_IN) {  /* a simple bound: row p of R^-1 */
+        for (j = p; j < BKC_NV; j++) out[j] = s * Ri[BKC_RI(p, j)];
+    } else if (p < BKC_ROW_STATE) {  /* an input row g_r on block b: g_r' R^-1[3b:3b+3, :] */
+        int b = (p - BKC_ROW_IN) / (BKC_NI > 0 ? BKC_NI : 1), r = (p - BKC_ROW_IN) % (BKC_NI > 0 ? BKC_NI : 1);
+        for (a = 0; a < 3; a++) {
+            int i = 3 * b + a;
+            bkc_real g = s * bkc_in_rows[r][a];
+            for (j = i; j < BKC_NV; j++) out[j] += g * Ri[BKC_RI(i, j)];
+        }
+    } else {
+#if BKC_NC > 0
+        for (j = 0; j < BKC_NV; j++) out[j] = side * bkc_state_unit[c][(p - BKC_ROW_STATE) * BKC_NV + j];
+#endif
+    }
+}
+
+/* the Givens rotation that takes (a, b) to (h, 0), applied to columns i, i+1 of J */
+static bkc_real bkc_rotate(bkc_solver *sv, int i, bkc_real a, bkc_real b, bkc_real *cs, bkc_real *sn)
+{
+    int row;
+    bkc_real h = BKC_SQRT(a * a + b * b), x, y;
+    bkc_real *Ji = sv->J + i * BKC_NV, *Jn = Ji + BKC_NV;
+    *cs = a / h;
+    *sn = b / h;
+    for (row = 0; row < BKC_NV; row++) {
+        x = Ji[row];
+        y = Jn[row];
+        Ji[row] = *cs * x + *sn * y;
+        Jn[row] = *cs * y - *sn * x;
+    }
+    return h;
+}
+
+/* dv = J' c */
+static void bkc_project(bkc_solver *sv, const bkc_real *c)
+{
+    int i, row;
+    for (i = 0; i < BKC_NV; i++) {
+        const bkc_real *Ji = sv->J + i * BKC_NV;
+        bkc_real acc = 0;
+        for (row = 0; row < BKC_NV; row++) acc += Ji[row] * c[row];
+        sv->dv[i] = acc;
+    }
+}
+
+/* a new active normal with J' c = dv becomes column k of R: rotate dv[k:] onto entry k */
+static void bkc_qr_add(bkc_solver *sv, int k)
+{
+    int i;
+    bkc_real cs, sn;
+    for (i = BKC_NV - 1; i > k; i--) {
+        if (sv->dv[i] != 0) {
+            sv->dv[i - 1] = bkc_rotate(sv, i - 1, sv->dv[i - 1], sv->dv[i], &cs, &sn);
+            sv->dv[i] = 0;
+        }
+    }
+    for (i = 0; i <= k; i++) sv->R[k * BKC_NV + i] = sv->dv[i];
+    for (i = k + 1; i < BKC_NV; i++) sv->R[k * BKC_NV + i] = 0;
+}
+
+/* remove active column j of k: shift the later columns left and restore R's triangle */
+static void bkc_qr_drop(bkc_solver *sv, int k, int j)
+{
+    int col, i, l;
+    bkc_real cs, sn, a, b, h, x, y;
+    for (col = j; col < k - 1; col++) {
+        memcpy(sv->R + col * BKC_NV, sv->R + (col + 1) * BKC_NV, BKC_NV * sizeof(bkc_real));
+        sv->act[col] = sv->act[col + 1];
+        sv->side[col] = sv->side[col + 1];
+        sv->lam[col] = sv->lam[col + 1];
+    }
+    for (i = 0; i < BKC_NV; i++) sv->R[(k - 1) * BKC_NV + i] = 0;
+    sv->lam[k - 1] = 0;
+    for (i = j; i < k - 1; i++) {
+        a = sv->R[i * BKC_NV + i];
+        b = sv->R[i * BKC_NV + i + 1];
+        if (b != 0) {
+            h = bkc_rotate(sv, i, a, b, &cs, &sn);
+            for (l = i; l < k - 1; l++) {
+                x = sv->R[l * BKC_NV + i];
+                y = sv->R[l * BKC_NV + i + 1];
+                sv->R[l * BKC_NV + i] = cs * x + sn * y;
+                sv->R[l * BKC_NV + i + 1] = cs * y - sn * x;
             }
-            for (b = 0; b < 3 * i; b++) {  /* Gamma_i = A_i Gamma_{i-1}, then B_i on the diagonal */
-                acc = 0;
-                for (r = 0; r < 6; r++) acc += A[a * 6 + r] * ws->blended.Gamma[(6 * (i - 1) + r) * nv + b];
-                ws->blended.Gamma[(6 * i + a) * nv + b] = acc;
-            }
-            for (b = 0; b < 3; b++) ws->blended.Gamma[(6 * i + a) * nv + 3 * i + b] = B[a * 3 + b];
+            sv->R[i * BKC_NV + i] = h;
+            sv->R[i * BKC_NV + i + 1] = 0;
         }
     }
 }
 
-/* H = Gamma' Qbar Gamma + Rbar, F = Gamma' Qbar Phi (Qbar, Rbar block diagonal) */
-static void bkc_condense_weights(bkc_workspace *ws)
+/* x of R[:k, :k] x = b[:k] (back substitution) */
+static void bkc_back(const bkc_solver *sv, const bkc_real *b, bkc_real *x, int k)
 {
-    int i, a, b, r, p, q, i0;
+    int i, j;
     bkc_real acc;
-    const int nv = BKC_NV;
-    for (i = 0; i < BKC_N; i++) {  /* QG_i = Q_i Gamma_i (columns 0..3i+2: the rest is 0) */
-        const bkc_real *Q = ws->blended.Q_seq + 36 * i;
-        for (a = 0; a < 6; a++)
-            for (b = 0; b < nv; b++) {
-                acc = 0;
-                if (b < 3 * (i + 1))
-                    for (r = 0; r < 6; r++) acc += Q[a * 6 + r] * ws->blended.Gamma[(6 * i + r) * nv + b];
-                ws->blended.QG[(6 * i + a) * nv + b] = acc;
+    for (i = k - 1; i >= 0; i--) {
+        acc = b[i];
+        for (j = i + 1; j < k; j++) acc -= sv->R[j * BKC_NV + i] * x[j];
+        x[i] = acc / sv->R[i * BKC_NV + i];
+    }
+}
+
+/* y of R[:k, :k]' y = b (forward substitution) */
+static void bkc_forward_t(const bkc_solver *sv, const bkc_real *b, bkc_real *y, int k)
+{
+    int i, j;
+    bkc_real acc;
+    for (i = 0; i < k; i++) {
+        acc = b[i];
+        for (j = 0; j < i; j++) acc -= sv->R[i * BKC_NV + j] * y[j];
+        y[i] = acc / sv->R[i * BKC_NV + i];
+    }
+}
+
+/* z = J[:, :k] y */
+static void bkc_span(const bkc_solver *sv, const bkc_real *y, bkc_real *z, int k)
+{
+    int i, row;
+    for (row = 0; row < BKC_NV; row++) z[row] = 0;
+    for (i = 0; i < k; i++) {
+        const bkc_real *Ji = sv->J + i * BKC_NV;
+        for (row = 0; row < BKC_NV; row++) z[row] += Ji[row] * y[i];
+    }
+}
+
+static void bkc_qr_clear(bkc_solver *sv)
+{
+    int i;
+    memset(sv->J, 0, sizeof sv->J);
+    memset(sv->R, 0, sizeof sv->R);
+    for (i = 0; i < BKC_NV; i++) sv->J[i * BKC_NV + i] = BKC_R(1.0);
+}
+
+/* b_A of the active rows: b_up for an upper side, -b_lo for a lower one */
+static void bkc_active_bounds(const bkc_solver *sv, bkc_real *b, int k)
+{
+    int j;
+    for (j = 0; j < k; j++) b[j] = sv->side[j] > 0 ? sv->b_up[sv->act[j]] : -sv->b_lo[sv->act[j]];
+}
+
+/* the largest violation of any row at w (NaN if a value is NaN) */
+static bkc_real bkc_worst(const bkc_solver *sv, int *p, bkc_real *side)
+{
+    int i;
+    bkc_real v, vu, vl, best = 0;
+    *p = -1;
+    for (i = 0; i < BKC_NM; i++) {
+        vu = sv->w[i] - sv->b_up[i];
+        vl = sv->b_lo[i] - sv->w[i];
+        v = vu >= vl ? vu : vl;
+        if (v != v || vu != vu || vl != vl) return v != v ? v : (vu != vu ? vu : vl);
+        if (*p < 0 || v > best) {
+            best = v;
+            *p = i;
+            *side = vu >= vl ? BKC_R(1.0) : BKC_R(-1.0);
+        }
+    }
+    return best;
+}
+
+/* ActiveSetQP._last_optimum: the remembered active set of controller c, when it is the
+   optimum; 1 and sv->z set, else 0 (and forgotten) */
+static int bkc_last_optimum(bkc_workspace *ws, int c)
+{
+    bkc_solver *sv = &ws->sv;
+    int k = ws->n_last[c], j, i, p;
+    bkc_real side, worst, acc;
+    if (k == 0) return 0;
+    ws->n_last[c] = 0;
+    bkc_qr_clear(sv);
+    for (j = 0; j < k; j++) {
+        sv->act[j] = ws->last_act[c][j];
+        sv->side[j] = (bkc_real)ws->last_side[c][j];
+        bkc_unit_row(c, sv->act[j], sv->side[j], sv->c);
+        bkc_project(sv, sv->c);
+        bkc_qr_add(sv, j);
+        if (!(BKC_FABS(sv->R[j * BKC_NV + j]) > ws->zero_tol)) return 0;  /* dependent rows */
+    }
+    bkc_active_bounds(sv, sv->r, k);
+    bkc_forward_t(sv, sv->r, sv->y, k);     /* lambda = -R^-1 R^-T b_A */
+    bkc_back(sv, sv->y, sv->lam, k);
+    for (j = 0; j < k; j++) {
+        sv->lam[j] = -sv->lam[j];
+        if (!(sv->lam[j] >= -ws->zero_tol)) return 0;  /* also for NaN */
+    }
+    for (i = 0; i < BKC_NV; i++) sv->z[i] = 0;  /* z = -C_A' lambda */
+    for (j = 0; j < k; j++) {
+        bkc_unit_row(c, sv->act[j], sv->side[j], sv->c);
+        for (i = 0; i < BKC_NV; i++) sv->z[i] -= sv->lam[j] * sv->c[i];
+    }
+    for (j = 0; j < k; j++) {  /* the active rows hold with equality */
+        bkc_unit_row(c, sv->act[j], sv->side[j], sv->c);
+        acc = 0;
+        for (i = 0; i < BKC_NV; i++) acc += sv->c[i] * sv->z[i];
+        if (!(BKC_FABS(acc - sv->r[j]) <= ws->primal_tol)) return 0;
+    }
+    bkc_rinv_times(bkc_rinv[c], sv->z, sv->y);
+    bkc_row_values(c, sv->z, sv->y, sv->w);
+    worst = bkc_worst(sv, &p, &side);
+    if (!(worst <= ws->primal_tol)) return 0;
+    ws->n_last[c] = k;
+    return 1;
+}
+
+/* ActiveSetQP.solve for controller c from ws->V_free with the rows' bounds ws->lower/upper:
+   the exit flag; V (3 NB) and *iterations set */
+static int bkc_solve(bkc_workspace *ws, int c, bkc_real *V, int *iterations)
+{
+    bkc_solver *sv = &ws->sv;
+    const bkc_real *s = bkc_scale[c];
+    int i, j, p = 0, k = 0, it = 0, pending = 0, j_block;
+    bkc_real viol = 0, side = 1, lam_p = 0, delta, t1, t2, t, ratio;
+    *iterations = 0;
+    if (ws->dirty[c]) {  /* after a failure: forget the active set */
+        ws->n_last[c] = 0;
+        ws->dirty[c] = 0;
+    }
+    for (i = 0; i < BKC_NV; i++)
+        if (!(ws->V_free[i] - ws->V_free[i] == 0)) return BKC_EXIT_NUMERICAL;  /* NaN or Inf */
+    bkc_row_offsets(c, ws->V_free, sv->w);  /* b = s (bound - a' V_free) */
+    for (i = 0; i < BKC_NM; i++) {
+        sv->b_up[i] = s[i] * (ws->upper[i] - sv->w[i]);
+        sv->b_lo[i] = s[i] * (ws->lower[i] - sv->w[i]);
+    }
+    if (!bkc_last_optimum(ws, c)) {
+        bkc_qr_clear(sv);
+        for (i = 0; i < BKC_NV; i++) sv->z[i] = 0;
+        for (i = 0; i < BKC_NM; i++) sv->w[i] = 0;
+        for (;;) {
+            if (!pending) {
+                viol = bkc_worst(sv, &p, &side);
+                if (!(viol > ws->primal_tol)) {
+                    if (viol != viol) return BKC_EXIT_NUMERICAL;
+                    break;
+                }
+                bkc_unit_row(c, p, side, sv->c);
+                lam_p = 0;
             }
-    }
-    for (p = 0; p < nv; p++) {
-        for (q = p; q < nv; q++) {  /* rows of stages before max(p, q) / 3 are 0 in Gamma */
-            acc = 0;
-            i0 = 6 * (q / 3);
-            for (r = i0; r < 6 * BKC_N; r++) acc += ws->blended.Gamma[r * nv + p] * ws->blended.QG[r * nv + q];
-            if (p / 3 == q / 3) acc += ws->blended.R_seq[9 * (p / 3) + 3 * (p % 3) + q % 3];
-            ws->blended.H[p * nv + q] = acc;
-            ws->blended.H[q * nv + p] = acc;
+            it++;
+            if (it > ws->iter_limit) {
+                *iterations = it - 1;
+                return BKC_EXIT_ITERLIMIT;
+            }
+            bkc_project(sv, sv->c);          /* dv = J' c */
+            bkc_back(sv, sv->dv, sv->r, k);  /* r = R^-1 dv[:k] */
+            delta = 0;                       /* the step d = J[:, k:] dv[k:], delta = |d|^2 */
+            for (i = 0; i < BKC_NV; i++) sv->d[i] = 0;
+            for (j = k; j < BKC_NV; j++) {
+                const bkc_real *Jj = sv->J + j * BKC_NV;
+                delta += sv->dv[j] * sv->dv[j];
+                for (i = 0; i < BKC_NV; i++) sv->d[i] += Jj[i] * sv->dv[j];
+            }
+            t1 = delta > ws->zero_tol ? viol / delta : BKC_INF;
+            t2 = BKC_INF;
+            j_block = -1;
+            for (j = 0; j < k; j++) {
+                if (sv->r[j] > ws->zero_tol) {
+                    ratio = sv->lam[j] / sv->r[j];
+                    if (j_block < 0 || ratio < t2) {
+                        t2 = ratio;
+                        j_block = j;
+                    }
+                }
+            }
+            if (!(t1 < BKC_INF) && j_block < 0) {
+                *iterations = it;
+                return BKC_EXIT_INFEASIBLE;
+            }
+            t = (j_block >= 0 && t2 < t1) ? t2 : t1;
+            for (i = 0; i < BKC_NV; i++) sv->z[i] -= t * sv->d[i];
+            for (j = 0; j < k; j++) sv->lam[j] -= t * sv->r[j];
+            lam_p += t;
+            if (j_block >= 0 && t2 < t1) {  /* partial step: the blocking row leaves, p again */
+                bkc_qr_drop(sv, k, j_block);
+                k--;
+                viol -= t * delta;
+                pending = 1;
+            } else {  /* full step: p joins the active set */
+                bkc_qr_add(sv, k);
+                sv->act[k] = p;
+                sv->side[k] = side;
+                sv->lam[k] = lam_p;
+                k++;
+                pending = 0;
+                bkc_rinv_times(bkc_rinv[c], sv->z, sv->y);
+                bkc_row_values(c, sv->z, sv->y, sv->w);
+            }
         }
-        for (b = 0; b < 6; b++) {
-            acc = 0;
-            for (r = 6 * (p / 3); r < 6 * BKC_N; r++) acc += ws->blended.QG[r * nv + p] * ws->blended.Phi[r * 6 + b];
-            ws->blended.F[p * 6 + b] = acc;
+        if (k) {  /* the least-norm point of the active equalities: z = J[:, :k] R^-T b_A */
+            bkc_active_bounds(sv, sv->r, k);
+            bkc_forward_t(sv, sv->r, sv->y, k);
+            bkc_span(sv, sv->y, sv->z, k);
+        }
+        ws->n_last[c] = k;
+        for (j = 0; j < k; j++) {
+            ws->last_act[c][j] = (short)sv->act[j];
+            ws->last_side[c][j] = (signed char)(sv->side[j] > 0 ? 1 : -1);
         }
     }
-}
-
-static int bkc_qp_update_H(bkc_qp *q);
-
-/* the QP of the blended horizon into the blended workspace (controller c is the target) */
-static void bkc_blended_qp(bkc_workspace *ws, int c)
-{
-    int i, r, j;
-    const int L = BKC_MR;
-    if (ws->mode == BKC_MODE_MODELS) {
-        for (i = 0; i < BKC_N; i++) {
-            bkc_weighted_sum(ws->sw.W + i * L, &bkc_A[0][0], 36, ws->blended.A_seq + 36 * i);
-            bkc_weighted_sum(ws->sw.W + i * L, &bkc_B[0][0], 18, ws->blended.B_seq + 18 * i);
+    bkc_rinv_times(bkc_rinv[c], sv->z, sv->y);  /* V = V_free + R^-1 z */
+    for (i = 0; i < BKC_NV; i++) {
+        V[i] = ws->V_free[i] + sv->y[i];
+        if (!(V[i] - V[i] == 0)) {
+            ws->n_last[c] = 0;
+            *iterations = it;
+            return BKC_EXIT_NUMERICAL;
         }
-        bkc_condense_models(ws, ws->blended.A_seq, 36, ws->blended.B_seq, 18);
-    } else {  /* the target's own prediction (the bank's Phi_c, Gamma_c, from A_c, B_c) */
-        bkc_condense_models(ws, bkc_A[c], 0, bkc_B[c], 0);
     }
-    if (ws->blend_weights) {
-        for (i = 1; i < BKC_N; i++) bkc_weighted_sum(ws->sw.W + i * L, &bkc_Q[0][0], 36, ws->blended.Q_seq + 36 * (i - 1));
-        bkc_weighted_sum(ws->sw.W + BKC_N * L, &bkc_P[0][0], 36, ws->blended.Q_seq + 36 * (BKC_N - 1));
-        for (i = 0; i < BKC_N; i++) bkc_weighted_sum(ws->sw.W + i * L, &bkc_R[0][0], 9, ws->blended.R_seq + 9 * i);
-    }
-    bkc_condense_weights(ws);
-    for (r = 0; r < BKC_NC; r++) {  /* state rows Gamma[rows], Phi[rows]; rows scaled to unit norm */
-        bkc_real *row = ws->blended.A + (BKC_NI * BKC_N + r) * BKC_NV, sc = 0;
-        const int x = bkc_state_rows[r];
-        for (j = 0; j < BKC_NV; j++) sc += ws->blended.Gamma[x * BKC_NV + j] * ws->blended.Gamma[x * BKC_NV + j];
-        sc = BKC_SQRT(sc);
-        sc = sc > BKC_R(1e-12) ? sc : BKC_R(1e-12);
-        sc = BKC_R(1.0) / sc;
-        ws->blended.row_scale[r] = sc;
-        for (j = 0; j < BKC_NV; j++) row[j] = sc * ws->blended.Gamma[x * BKC_NV + j];
-        for (j = 0; j < 6; j++) ws->blended.Phi_rows[r * 6 + j] = ws->blended.Phi[x * 6 + j];
-    }
-    bkc_qp_update_H(&ws->qp[BKC_MR]);
-}
-
-/* ---- QP workspaces (qp.py DaqpQP and the daqp package's Model) ------------------------------- */
-
-/* Model.setup with DaqpQP's data: bounds of the bank, f = 0, cold */
-static int bkc_qp_setup(bkc_qp *q, const bkc_settings *s)
-{
-    bkc_daqp_t *d = BKC_DAQP(q);
-    DAQPSettings *ds = &d->settings;
-    memcpy(q->bupper, bkc_bupper0, sizeof q->bupper);
-    memcpy(q->blower, bkc_blower0, sizeof q->blower);
-    memset(q->sense, 0, sizeof q->sense);
-    memset(q->f, 0, sizeof q->f);
-    daqp_default_settings(ds);
-    ds->primal_tol = s->primal_tol;
-    ds->dual_tol = s->dual_tol;
-    ds->zero_tol = s->zero_tol;
-    ds->pivot_tol = s->pivot_tol;
-    ds->progress_tol = s->progress_tol;
-    ds->cycle_tol = s->cycle_tol;
-    ds->iter_limit = s->iter_limit;
-    ds->fval_bound = s->fval_bound;
-    ds->eps_prox = s->eps_prox;
-    ds->eta_prox = s->eta_prox;
-    ds->rel_subopt = s->rel_subopt;
-    ds->abs_subopt = s->abs_subopt;
-    ds->sing_tol = s->sing_tol;
-    ds->refactor_tol = s->refactor_tol;
-    d->work.settings = ds;
-    d->problem.n = BKC_NV;
-    d->problem.m = BKC_NB;
-    d->problem.ms = BKC_NV;
-    d->problem.H = (c_float *)q->H;   /* DAQP reads H and A, never writes them */
-    d->problem.f = q->f;
-    d->problem.A = BKC_NG > 0 ? (c_float *)q->A : NULL;
-    d->problem.bupper = q->bupper;
-    d->problem.blower = q->blower;
-    d->problem.sense = q->sense;
-    d->problem.break_points = NULL;
-    d->problem.nh = 0;
-    d->problem.problem_type = 0;
-    q->has_solved = 0;
-    q->dirty = 0;
-    return setup_daqp_main(&d->problem, &d->work, NULL, 0);
-}
-
-/* Model.update(H=..[, A=..]): a new Hessian (and state rows); the working set is kept */
-static int bkc_qp_update_H(bkc_qp *q)
-{
-    bkc_daqp_t *d = BKC_DAQP(q);
-    int mask = DAQP_UPDATE_Rinv | DAQP_UPDATE_sense;
-    d->problem.H = (c_float *)q->H;
-    if (BKC_NC > 0) {
-        d->problem.A = (c_float *)q->A;
-        mask |= DAQP_UPDATE_M;
-    }
-    d->problem.sense = q->has_solved ? d->work.sense : q->sense;
-    return daqp_update_ldp(mask, &d->work, &d->problem);
-}
-
-/* DaqpQP.reset: every datum refreshed, the working set cleared */
-static int bkc_qp_reset(bkc_qp *q)
-{
-    bkc_daqp_t *d = BKC_DAQP(q);
-    int mask = DAQP_UPDATE_Rinv | DAQP_UPDATE_v | DAQP_UPDATE_d | DAQP_UPDATE_sense, flag;
-    memset(q->sense, 0, sizeof q->sense);
-    d->problem.H = (c_float *)q->H;
-    d->problem.f = q->f;
-    if (BKC_NG > 0) {
-        d->problem.A = (c_float *)q->A;
-        mask |= DAQP_UPDATE_M;
-    }
-    d->problem.bupper = q->bupper;
-    d->problem.blower = q->blower;
-    d->problem.sense = q->sense;
-    flag = daqp_update_ldp(mask, &d->work, &d->problem);
-    q->dirty = 0;
-    return flag;
+    *iterations = it;
+    return BKC_EXIT_OPTIMAL;
 }
 
 #ifdef BKC_FAULT_INJECTION
-/* FlakyDaqp: report the queued flag and wreck the workspace with an indefinite H */
-static int bkc_fault(bkc_workspace *ws, bkc_qp *q, int flag)
+/* FlakyBankc: report the queued flag and plant a wrong remembered active set */
+static int bkc_fault(bkc_workspace *ws, int c, int flag)
 {
-    bkc_daqp_t *d = BKC_DAQP(q);
     int i;
     if (ws->n_faults == 0) return flag;
     flag = ws->faults[0];
     for (i = 1; i < ws->n_faults; i++) ws->faults[i - 1] = ws->faults[i];
     ws->n_faults--;
-    d->problem.H = ws->neg_eye;
-    d->problem.sense = d->work.sense;
-    daqp_update_ldp(DAQP_UPDATE_Rinv | DAQP_UPDATE_sense, &d->work, &d->problem);
+    for (i = 0; i < BKC_NV; i++) {
+        ws->last_act[c][i] = (short)i;
+        ws->last_side[c][i] = 1;
+    }
+    ws->n_last[c] = BKC_NV;
     return flag;
 }
 
@@ -436,41 +613,38 @@ int bkc_inject_fault(bkc_workspace *ws, int flag)
 }
 #endif
 
-/* DaqpQP.solve: returns DAQP's exit flag; the solution is in q->x */
-static int bkc_qp_solve(bkc_workspace *ws, bkc_qp *q, int *iterations)
+/* MMPC._solve_qp: controller c's QP from its unconstrained plan K_c e0 (and its state rows'
+   bounds for this e0 and reference); the exit flag */
+static int bkc_qp(bkc_workspace *ws, int c, const bkc_real x_ref[BKC_NX], bkc_real *V, int *iterations)
 {
-    bkc_daqp_t *d = BKC_DAQP(q);
-    DAQPResult res;
-    int r, flag;
-    for (r = 0; r < BKC_NC; r++) {
-        q->bupper[BKC_QP_INPUT_ROWS + r] *= q->row_scale[r];
-        q->blower[BKC_QP_INPUT_ROWS + r] *= q->row_scale[r];
+    int i, j, flag;
+    bkc_real acc;
+    const bkc_real *K = bkc_K[c];
+#if BKC_NC > 0
+    for (i = 0; i < BKC_NC; i++) {  /* state_min - c <= X[rows] <= state_max - c */
+        acc = 0;
+        for (j = 0; j < 6; j++) acc += bkc_Phi_rows[c][i * 6 + j] * ws->e[j];
+        acc += x_ref[bkc_state_comp[i]];
+        ws->upper[BKC_ROW_STATE + i] = bkc_state_max[i] - acc;
+        ws->lower[BKC_ROW_STATE + i] = bkc_state_min[i] - acc;
+        if (ws->upper[BKC_ROW_STATE + i] > BKC_INF) ws->upper[BKC_ROW_STATE + i] = BKC_INF;
+        if (ws->upper[BKC_ROW_STATE + i] < -BKC_INF) ws->upper[BKC_ROW_STATE + i] = -BKC_INF;
+        if (ws->lower[BKC_ROW_STATE + i] > BKC_INF) ws->lower[BKC_ROW_STATE + i] = BKC_INF;
+        if (ws->lower[BKC_ROW_STATE + i] < -BKC_INF) ws->lower[BKC_ROW_STATE + i] = -BKC_INF;
     }
-    if (q->dirty) {
-        bkc_qp_reset(q);
-    } else {
-        d->problem.f = q->f;
-        if (BKC_NC > 0 || q->bounds_changed) {
-            d->problem.bupper = q->bupper;
-            d->problem.blower = q->blower;
-        }
-        daqp_update_ldp(BKC_NC > 0 || q->bounds_changed ? DAQP_UPDATE_v | DAQP_UPDATE_d : DAQP_UPDATE_v,
-                        &d->work, &d->problem);
-    }
-    q->bounds_changed = 0;
-    memset(&res, 0, sizeof res);
-    res.x = q->x;
-    res.lam = NULL;
-    daqp_solve(&res, &d->work);
-    q->has_solved = 1;
-    flag = res.exitflag;
-    *iterations = res.iter;
-#ifdef BKC_FAULT_INJECTION
-    flag = bkc_fault(ws, q, flag);
 #else
-    (void)ws;
+    (void)x_ref;
 #endif
-    if (flag != DAQP_EXIT_OPTIMAL) q->dirty = 1;
+    for (i = 0; i < BKC_NV; i++) {  /* V_free = K e0 */
+        acc = 0;
+        for (j = 0; j < 6; j++) acc += K[i * 6 + j] * ws->e[j];
+        ws->V_free[i] = acc;
+    }
+    flag = bkc_solve(ws, c, V, iterations);
+#ifdef BKC_FAULT_INJECTION
+    flag = bkc_fault(ws, c, flag);
+#endif
+    if (flag != BKC_EXIT_OPTIMAL) ws->dirty[c] = 1;
     return flag;
 }
 
@@ -511,35 +685,29 @@ static void bkc_invalid(const bkc_workspace *ws, bkc_result *res)
     res->iterations = 0;
     res->grid_point = ws->grid_point;
     res->in_envelope = 0;
-    res->solver_flag = 0;
-    res->non_finite = 0;
+    res->solver_flag = BKC_EXIT_NOT_SOLVED;
 }
 
 /* the torque after the solve: the plan's first move, or the fallback chain */
-static void bkc_first_move(bkc_workspace *ws, bkc_qp *q, int c, int flag, int inside,
-                           int thrust_bad, bkc_result *res)
+static void bkc_first_move(bkc_workspace *ws, int c, int flag, int inside, int thrust_bad, bkc_result *res)
 {
     int i, j;
     bkc_real *u = res->u;
-    int ok = flag == DAQP_EXIT_OPTIMAL;
     res->status = BKC_OK;
-    if (ok) {
-        for (i = 0; i < 3; i++) u[i] = q->x[i];
-        if (isfinite(u[0] + u[1] + u[2])) {
-            memcpy(ws->plan, q->x, sizeof ws->plan);
-            ws->plan_k = ws->k;
-            ws->has_plan = 1;
-        } else {
-            ok = 0;
-            res->non_finite = 1;
-            q->dirty = 1;
-        }
+    if (flag == BKC_EXIT_OPTIMAL) {
+        for (i = 0; i < 3; i++) u[i] = ws->V[i];
+        memcpy(ws->plan, ws->V, sizeof ws->plan);
+        ws->plan_k = ws->k;
+        ws->has_plan = 1;
+        if (thrust_bad) res->status = BKC_THRUST_OUT_OF_RANGE;
+        else if (!inside) res->status = BKC_OUTSIDE_ENVELOPE;
+        return;
     }
-    if (!ok) {
+    {
         long dj = ws->k - ws->plan_k;
         if (ws->has_plan && 1 <= dj && dj < BKC_N) {
-            j = (int)dj;
-            for (i = 0; i < 3; i++) u[i] = ws->plan[3 * j + i];
+            int b = bkc_stage_block[dj];
+            for (i = 0; i < 3; i++) u[i] = ws->plan[3 * b + i];
             res->status = BKC_FALLBACK_PLAN;
         } else {
             for (i = 0; i < 3; i++) {
@@ -549,59 +717,54 @@ static void bkc_first_move(bkc_workspace *ws, bkc_qp *q, int c, int flag, int in
             }
             res->status = BKC_FALLBACK_GAIN;
         }
-        if (!isfinite(u[0] + u[1] + u[2]))
+        if (!(u[0] + u[1] + u[2] - (u[0] + u[1] + u[2]) == 0))
             for (i = 0; i < 3; i++) u[i] = ws->u_safe[i];
-    } else if (thrust_bad) {
-        res->status = BKC_THRUST_OUT_OF_RANGE;
-    } else if (!inside) {
-        res->status = BKC_OUTSIDE_ENVELOPE;
     }
 }
 
-/* the input rows' bounds of q for the thrust (controller.py step); returns 1 when the thrust
-   had to be replaced; lo, hi (NI,) receive the guard's bounds */
-static int bkc_thrust_bounds(bkc_qp *q, int has_thrust, bkc_real thrust, bkc_real *lo, bkc_real *hi)
+/* the input rows' bounds for the thrust (controller.py step); returns 1 when the thrust had to
+   be replaced; lo, hi (NI,) receive the guard's bounds */
+static int bkc_thrust_bounds(bkc_workspace *ws, int has_thrust, bkc_real thrust, bkc_real *lo, bkc_real *hi)
 {
-    int i, bad = 0;
+    int i, b, bad = 0;
     bkc_real level, b_lo, b_hi;
     for (i = 0; i < BKC_NI; i++) {
         lo[i] = bkc_in_lo[i];
         hi[i] = bkc_in_hi[i];
     }
     if (!has_thrust) {
-        if (q->has_thrust) {  /* back to the stored bounds */
-            for (i = BKC_NV; i < BKC_QP_INPUT_ROWS; i++) {
-                q->bupper[i] = bkc_bupper0[i];
-                q->blower[i] = bkc_blower0[i];
-            }
-            q->has_thrust = 0;
-            q->bounds_changed = 1;
+        if (ws->has_thrust) {  /* back to the stored bounds */
+            for (b = 0; b < BKC_NB; b++)
+                for (i = 0; i < BKC_NI; i++) {
+                    ws->upper[BKC_ROW_IN + b * BKC_NI + i] = bkc_in_hi[i];
+                    ws->lower[BKC_ROW_IN + b * BKC_NI + i] = bkc_in_lo[i];
+                }
+            ws->has_thrust = 0;
         }
         return 0;
     }
     if (!(BKC_R(BKC_THRUST_MIN) <= thrust && thrust <= BKC_R(BKC_THRUST_MAX))) {
         bad = 1;
-        thrust = !isfinite(thrust) ? BKC_R(BKC_HOVER_THRUST)
-                                   : (thrust < BKC_THRUST_MIN ? BKC_R(BKC_THRUST_MIN) : BKC_R(BKC_THRUST_MAX));
+        thrust = !(thrust - thrust == 0) ? BKC_R(BKC_HOVER_THRUST)
+                 : (thrust < BKC_R(BKC_THRUST_MIN) ? BKC_R(BKC_THRUST_MIN) : BKC_R(BKC_THRUST_MAX));
     }
     if (!BKC_THRUST_AWARE) return bad;
-    if (!(q->has_thrust && thrust == q->thrust)) {  /* Rotors.row_bound_values */
+    if (!(ws->has_thrust && thrust == ws->thrust)) {  /* Rotors.row_bound_values */
         level = thrust * BKC_LEVEL_PER_THRUST;
         b_lo = (BKC_W_MIN - level) * BKC_INV_ROW_NORM;
         b_hi = (BKC_W_MAX - level) * BKC_INV_ROW_NORM;
-        for (i = BKC_NV; i < BKC_QP_INPUT_ROWS; i++) {
-            q->bupper[i] = b_hi;
-            q->blower[i] = b_lo;
+        for (i = BKC_ROW_IN; i < BKC_ROW_STATE; i++) {
+            ws->upper[i] = b_hi;
+            ws->lower[i] = b_lo;
         }
-        q->thrust = thrust;
-        q->has_thrust = 1;
-        q->bounds_changed = 1;
-        q->guard_lo = b_lo;
-        q->guard_hi = b_hi;
+        ws->thrust = thrust;
+        ws->has_thrust = 1;
+        ws->guard_lo = b_lo;
+        ws->guard_hi = b_hi;
     }
     for (i = 0; i < BKC_NI; i++) {
-        lo[i] = q->guard_lo;
-        hi[i] = q->guard_hi;
+        lo[i] = ws->guard_lo;
+        hi[i] = ws->guard_hi;
     }
     return bad;
 }
@@ -609,10 +772,8 @@ static int bkc_thrust_bounds(bkc_qp *q, int has_thrust, bkc_real thrust, bkc_rea
 static void bkc_step_impl(bkc_workspace *ws, const bkc_real x[BKC_NX], const bkc_real x_ref[BKC_NX],
                           int has_thrust, bkc_real thrust, bkc_result *res)
 {
-    int i, r, m, c, inside, switching, flag, thrust_bad, iterations = 0;
-    bkc_real es, acc, *e = ws->e, lo[BKC_DIM(BKC_NI)], hi[BKC_DIM(BKC_NI)];
-    const bkc_real *F, *Phi_rows;
-    bkc_qp *q;
+    int i, m, c, inside, switching, flag, thrust_bad, iterations = 0, its;
+    bkc_real es, alpha = 0, *e = ws->e, lo[BKC_DIM(BKC_NI)], hi[BKC_DIM(BKC_NI)];
     ws->k++;
     for (i = 0; i < 3; i++) e[i] = bkc_wrap(x[i] - x_ref[i]);  /* e0 = x - x_ref, angles wrapped */
     for (i = 3; i < 6; i++) e[i] = x[i] - x_ref[i];
@@ -624,33 +785,17 @@ static void bkc_step_impl(bkc_workspace *ws, const bkc_real x[BKC_NX], const bkc
     }
     m = bkc_select(ws, bkc_wrap(x[0]), x[1], &inside);
     c = bkc_assignment[m];
-    switching = bkc_switch_update(ws, ws->k, c);
-    if (switching && ws->blend) {
-        bkc_blended_qp(ws, c);
-        q = &ws->qp[BKC_MR];
-        F = ws->blended.F;
-        Phi_rows = ws->blended.Phi_rows;
-    } else {
-        q = &ws->qp[c];
-        F = bkc_F[c];
-        Phi_rows = bkc_Phi_rows[c];
+    switching = ws->mode == BKC_MODE_MOVES ? bkc_switch_moves(&ws->sw, ws->k, c, &alpha)
+                                           : bkc_switch_weights(&ws->sw, ws->k, c);
+    thrust_bad = bkc_thrust_bounds(ws, has_thrust, thrust, lo, hi);
+    flag = bkc_qp(ws, c, x_ref, ws->V, &iterations);
+    if (switching && ws->mode == BKC_MODE_MOVES && BKC_MR > 1 && flag == BKC_EXIT_OPTIMAL) {
+        flag = bkc_qp(ws, ws->sw.source, x_ref, ws->V_src, &its);
+        iterations += its;
+        if (flag == BKC_EXIT_OPTIMAL)  /* u = alpha u_source + (1 - alpha) u_target */
+            for (i = 0; i < BKC_NV; i++) ws->V[i] = alpha * ws->V_src[i] + (BKC_R(1.0) - alpha) * ws->V[i];
     }
-    thrust_bad = bkc_thrust_bounds(q, has_thrust, thrust, lo, hi);
-    for (i = 0; i < BKC_NV; i++) {  /* q = F e0 */
-        acc = 0;
-        for (r = 0; r < 6; r++) acc += F[i * 6 + r] * e[r];
-        q->f[i] = acc;
-    }
-    for (r = 0; r < BKC_NC; r++) {  /* state rows: bounds minus Phi[rows] e0 + x_ref[rows % 6] */
-        acc = 0;
-        for (i = 0; i < 6; i++) acc += Phi_rows[r * 6 + i] * e[i];
-        ws->crow[r] = acc + x_ref[bkc_state_comp[r]];
-        q->bupper[BKC_QP_INPUT_ROWS + r] = bkc_state_max[r] - ws->crow[r];
-        q->blower[BKC_QP_INPUT_ROWS + r] = bkc_state_min[r] - ws->crow[r];
-    }
-    flag = bkc_qp_solve(ws, q, &iterations);
-    res->non_finite = 0;
-    bkc_first_move(ws, q, c, flag, inside, thrust_bad, res);
+    bkc_first_move(ws, c, flag, inside, thrust_bad, res);
     bkc_guard(res->u, lo, hi);
     res->controller = c;
     res->switching = switching;
@@ -676,91 +821,74 @@ void bkc_step_thrust(bkc_workspace *ws, const bkc_real x[BKC_NX], const bkc_real
 
 void bkc_default_settings(bkc_settings *s)
 {
-    DAQPSettings d;
-    daqp_default_settings(&d);
     s->lam = BKC_BANK_LAM;
     s->mode = BKC_BANK_MODE;
     s->hysteresis = BKC_BANK_HYSTERESIS;
-    s->primal_tol = d.primal_tol;
-    s->dual_tol = d.dual_tol;
-    s->zero_tol = d.zero_tol;
-    s->pivot_tol = d.pivot_tol;
-    s->progress_tol = d.progress_tol;
-    s->cycle_tol = d.cycle_tol;
-    s->iter_limit = d.iter_limit;
-    s->fval_bound = d.fval_bound;
-    s->eps_prox = d.eps_prox;
-    s->eta_prox = d.eta_prox;
-    s->rel_subopt = d.rel_subopt;
-    s->abs_subopt = d.abs_subopt;
-    s->sing_tol = d.sing_tol;
-    s->refactor_tol = d.refactor_tol;
-    BKC_SINGLE_TOLERANCES(s);
+    s->primal_tol = BKC_R(BKC_DEFAULT_PRIMAL_TOL);
+    s->zero_tol = BKC_R(BKC_DEFAULT_ZERO_TOL);
+    s->iter_limit = 0;
 }
 
-/* alpha_k(i) of a switch s steps old (alpha_schedule), i = 0..N; alpha(N) = alpha(N-1) */
-static void bkc_schedule(bkc_workspace *ws)
+/* CRC-32 (IEEE 802.3, reflected, polynomial 0xEDB88320) of n bytes, continued from crc */
+static unsigned long bkc_crc32(unsigned long crc, const unsigned char *p, unsigned long n)
 {
-    int s, i, any;
-    const int L = BKC_N + 1;
-    for (s = 0; s < BKC_N; s++) {
-        any = 0;
-        for (i = 0; i < BKC_N; i++) {
-            ws->sw.alpha[s * L + i] = s + i < BKC_N ? BKC_POW(ws->lam, BKC_R(s + i)) : BKC_R(0.0);
-            any |= ws->sw.alpha[s * L + i] != 0;
-        }
-        ws->sw.alpha[s * L + BKC_N] = ws->sw.alpha[s * L + BKC_N - 1];
-        any |= ws->sw.alpha[s * L + BKC_N] != 0;
-        ws->sw.alive[s] = any;
-        for (i = 0; i < L; i++) ws->sw.beta[s * L + i] = BKC_R(1.0) - ws->sw.alpha[s * L + i];
+    unsigned long i;
+    int b;
+    crc = ~crc & 0xFFFFFFFFUL;
+    for (i = 0; i < n; i++) {
+        crc ^= p[i];
+        for (b = 0; b < 8; b++) crc = (crc >> 1) ^ (0xEDB88320UL & (0UL - (crc & 1UL)));
     }
+    return ~crc & 0xFFFFFFFFUL;
+}
+
+static int bkc_check_settings(const bkc_settings *s)
+{
+    if (!(s->lam >= 0 && s->lam <= 1)) return BKC_INIT_BAD_LAM;
+    if (!(s->mode == BKC_MODE_MOVES || (s->mode == BKC_MODE_WEIGHTS && BKC_SAME_WEIGHTS)))
+        return BKC_INIT_BAD_MODE;
+    if (!(s->hysteresis >= 0 && s->hysteresis < BKC_HALF_PI)) return BKC_INIT_BAD_HYSTERESIS;
+    if (!(s->primal_tol > 0 && s->primal_tol < 1)) return BKC_INIT_BAD_PRIMAL_TOL;
+    if (!(s->zero_tol > 0 && s->zero_tol < s->primal_tol)) return BKC_INIT_BAD_ZERO_TOL;
+    if (!(s->iter_limit >= 0 && s->iter_limit <= BKC_MAX_ITER_LIMIT)) return BKC_INIT_BAD_ITER_LIMIT;
+    return BKC_INIT_OK;
 }
 
 int bkc_init(bkc_workspace *ws, const bkc_settings *s)
 {
-    int c, i, flag;
-    if (!(s->lam >= 0 && s->lam <= 1) || (s->mode != BKC_MODE_WEIGHTS && s->mode != BKC_MODE_MODELS)
-            || !(s->hysteresis >= 0 && isfinite(s->hysteresis)))
-        return -1;
+    int i, b, code;
+    unsigned long crc = 0;
+    for (i = 0; i < (int)(sizeof bkc_data_blocks / sizeof bkc_data_blocks[0]); i++)
+        crc = bkc_crc32(crc, (const unsigned char *)bkc_data_blocks[i].data, bkc_data_blocks[i].bytes);
+    if (crc != bkc_data_crc32) return BKC_INIT_BAD_DATA;
+    code = bkc_check_settings(s);
+    if (code != BKC_INIT_OK) return code;
     memset(ws, 0, sizeof *ws);
     ws->lam = s->lam;
     ws->mode = s->mode;
     ws->h2 = BKC_R(2.0) * s->hysteresis;
-    ws->blend_weights = !BKC_SAME_WEIGHTS;
-    ws->blend = BKC_MR > 1 && (s->mode == BKC_MODE_MODELS || !BKC_SAME_WEIGHTS);
-    bkc_schedule(ws);
+    ws->primal_tol = s->primal_tol;
+    ws->zero_tol = s->zero_tol;
+    ws->iter_limit = s->iter_limit > 0 ? s->iter_limit : 4 * BKC_NM;
+    for (i = 0; i < BKC_N; i++) {  /* alive: alpha_schedule(s, 0, N, lam) has a non-zero entry */
+        ws->sw.alpha[i] = BKC_POW(s->lam, (bkc_real)i);
+        ws->sw.alive[i] = s->lam > 0 || i == 0;
+    }
     for (i = 0; i < 3; i++)  /* u = 0 clipped into the box, scaled into the rows */
         ws->u_safe[i] = BKC_R(0.0) < bkc_u_min[i] ? bkc_u_min[i] : (BKC_R(0.0) > bkc_u_max[i] ? bkc_u_max[i] : BKC_R(0.0));
     bkc_guard(ws->u_safe, bkc_in_lo, bkc_in_hi);
-    for (i = 0; i < BKC_N; i++) {  /* weights of a horizon without blending: controller 0's */
-        memcpy(ws->blended.Q_seq + 36 * i, i < BKC_N - 1 ? bkc_Q[0] : bkc_P[0], 36 * sizeof(bkc_real));
-        memcpy(ws->blended.R_seq + 9 * i, bkc_R[0], 9 * sizeof(bkc_real));
-    }
-    memcpy(ws->blended.H, bkc_H[0], sizeof ws->blended.H);
-    if (BKC_NG > 0) memcpy(ws->blended.A, bkc_qp_A[0], sizeof ws->blended.A);
-    for (i = 0; i < BKC_NC; i++) ws->blended.row_scale[i] = bkc_row_scale[0][i];
-#ifdef BKC_FAULT_INJECTION
-    for (i = 0; i < BKC_NV; i++) ws->neg_eye[i * BKC_NV + i] = BKC_R(-1.0);
-#endif
-    for (c = 0; c < BKC_NQP; c++) {
-        bkc_qp *q = &ws->qp[c];
-        q->H = c < BKC_MR ? bkc_H[c] : ws->blended.H;
-        q->A = c == BKC_MR ? ws->blended.A : bkc_qp_A[BKC_NC > 0 ? c : 0];
-        q->row_scale = c < BKC_MR ? bkc_row_scale[c] : ws->blended.row_scale;
-        q->daqp = calloc(1, sizeof(bkc_daqp_t));
-        if (q->daqp == NULL) {
-            bkc_free(ws);
-            return -2;
+    for (b = 0; b < BKC_NB; b++) {  /* the box and the stored input-row bounds on every block */
+        for (i = 0; i < 3; i++) {
+            ws->lower[3 * b + i] = bkc_u_min[i];
+            ws->upper[3 * b + i] = bkc_u_max[i];
         }
-        flag = bkc_qp_setup(q, s);
-        if (flag < 0) {
-            bkc_free(ws);
-            return -100 + flag;
+        for (i = 0; i < BKC_NI; i++) {
+            ws->lower[BKC_ROW_IN + b * BKC_NI + i] = bkc_in_lo[i];
+            ws->upper[BKC_ROW_IN + b * BKC_NI + i] = bkc_in_hi[i];
         }
     }
     bkc_reset(ws);
-    for (c = 0; c < BKC_NQP; c++) ws->qp[c].dirty = 0;  /* fresh workspaces are clean */
-    return 0;
+    return BKC_INIT_OK;
 }
 
 void bkc_reset(bkc_workspace *ws)
@@ -770,24 +898,11 @@ void bkc_reset(bkc_workspace *ws)
     ws->has_plan = 0;
     ws->plan_k = 0;
     ws->grid_point = -1;
-    ws->sw.base = ws->sw.current = -1;
-    ws->sw.count = ws->sw.head = 0;
-    for (c = 0; c < BKC_NQP; c++) ws->qp[c].dirty = 1;
-}
-
-void bkc_free(bkc_workspace *ws)
-{
-    int c;
-    for (c = 0; c < BKC_NQP; c++) {
-        bkc_daqp_t *d = BKC_DAQP(&ws->qp[c]);
-        if (d == NULL) continue;
-        if (d->work.sense != NULL) {
-            d->work.settings = NULL;  /* ours, not DAQP's to free */
-            free_daqp_workspace(&d->work);
-            free_daqp_ldp(&d->work);
-        }
-        free(d);
-        ws->qp[c].daqp = NULL;
+    ws->sw.base = ws->sw.current = ws->sw.source = -1;
+    ws->sw.count = ws->sw.head = ws->sw.on = 0;
+    for (c = 0; c < BKC_MR; c++) {
+        ws->n_last[c] = 0;
+        ws->dirty[c] = 0;
     }
 }
 
@@ -801,22 +916,26 @@ const char *bkc_status_name(int status)
 const char *bkc_solver_flag_name(int flag)
 {
     switch (flag) {
-    case 0: return "not solved";
-    case DAQP_EXIT_OPTIMAL: return "EXIT_OPTIMAL";
-    case DAQP_EXIT_SOFT_OPTIMAL: return "EXIT_SOFT_OPTIMAL";
-#ifdef DAQP_EXIT_OPTIMAL_INEXACT /* flags 3-5 of newer DAQP releases */
-    case DAQP_EXIT_CONSTRAINED_POINT: return "EXIT_CONSTRAINED_POINT";
-    case DAQP_EXIT_OPTIMAL_INEXACT: return "EXIT_OPTIMAL_INEXACT";
-    case DAQP_EXIT_FEASIBLE: return "EXIT_FEASIBLE";
-#endif
-    case DAQP_EXIT_INFEASIBLE: return "EXIT_INFEASIBLE";
-    case DAQP_EXIT_CYCLE: return "EXIT_CYCLE";
-    case DAQP_EXIT_UNBOUNDED: return "EXIT_UNBOUNDED";
-    case DAQP_EXIT_ITERLIMIT: return "EXIT_ITERLIMIT";
-    case DAQP_EXIT_NONCONVEX: return "EXIT_NONCONVEX";
-    case DAQP_EXIT_OVERDETERMINED_INITIAL: return "EXIT_OVERDETERMINED_INITIAL";
-    case DAQP_EXIT_TIMELIMIT: return "EXIT_TIMELIMIT";
-    case DAQP_EXIT_UNSUPPORTED: return "EXIT_UNSUPPORTED";
+    case BKC_EXIT_NOT_SOLVED: return "not solved";
+    case BKC_EXIT_OPTIMAL: return "EXIT_OPTIMAL";
+    case BKC_EXIT_INFEASIBLE: return "EXIT_INFEASIBLE";
+    case BKC_EXIT_ITERLIMIT: return "EXIT_ITERLIMIT";
+    case BKC_EXIT_NUMERICAL: return "EXIT_NUMERICAL";
     default: return "EXIT_UNKNOWN";
+    }
+}
+
+const char *bkc_init_name(int code)
+{
+    switch (code) {
+    case BKC_INIT_OK: return "OK";
+    case BKC_INIT_BAD_DATA: return "BAD_DATA (the const data's CRC-32 does not match)";
+    case BKC_INIT_BAD_LAM: return "BAD_LAM (lam must lie in [0, 1])";
+    case BKC_INIT_BAD_MODE: return "BAD_MODE (a mode this library does not run: " BKC_MODES_AVAILABLE ")";
+    case BKC_INIT_BAD_HYSTERESIS: return "BAD_HYSTERESIS (hysteresis must lie in [0, pi/2) rad)";
+    case BKC_INIT_BAD_PRIMAL_TOL: return "BAD_PRIMAL_TOL (primal_tol must lie in (0, 1))";
+    case BKC_INIT_BAD_ZERO_TOL: return "BAD_ZERO_TOL (zero_tol must lie in (0, primal_tol))";
+    case BKC_INIT_BAD_ITER_LIMIT: return "BAD_ITER_LIMIT (iter_limit must lie in 0..100000)";
+    default: return "?";
     }
 }

@@ -2,30 +2,30 @@
  *
  * Bank: @BANK_FILE@
  * Content digest: @DIGEST@ (@DIGEST_ALGO@)
- * Precision: @PRECISION@.  QP solver: DAQP @DAQP_VERSION@ (MIT, see daqp/LICENSE).
+ * Precision: @PRECISION@.
  *
  * The step of bankc.runtime.MMPC in C99: input checks, angle wrapping, nearest operating
- * point (with hysteresis), the soft-switching schedule and the blended QP, the condensed QP
- * solved by DAQP (one warm-started workspace per controller, one for blended QPs), the
- * fallback chain (the shifted plan, then the clipped gain) and the final guard (the torque
- * box, then scaled toward 0 into the rotor rows). Statuses and torques are the Python
- * runtime's.
+ * point (with hysteresis), the switching schedule, the condensed QP of the selected
+ * controller solved from its unconstrained plan by bankc's dual active-set method (the
+ * last active set checked first), the fallback chain (the shifted plan, then the clipped
+ * gain) and the final guard (the torque box, then scaled toward 0 into the rotor rows).
+ * Statuses and torques are the Python runtime's (solver "bankc").
  *
- * Memory: bkc_init allocates DAQP's workspaces (malloc, once); bkc_step and bkc_reset
- * allocate nothing. Everything else lives in bkc_workspace, which the caller owns.
- * Dependencies: libc and libm. Every external symbol starts with "bkc_" (DAQP's are
- * renamed bkc_daqp_*), so several exported banks link into one program.
+ * Memory: nothing is allocated, ever. The bank's data is const (flash); bkc_workspace,
+ * which the caller owns, holds everything a step writes. bkc_init checks a CRC-32 of the
+ * const data and every setting. Dependencies: libc's math (fmod, sqrt, hypot, rint, pow at
+ * init). Every external symbol starts with "bkc_", so several exported banks link into one
+ * program.
  *
  *     static bkc_workspace ws;
  *     bkc_settings s;
  *     bkc_result r;
  *     bkc_default_settings(&s);
- *     if (bkc_init(&ws, &s) != 0) fail();
+ *     if (bkc_init(&ws, &s) != BKC_INIT_OK) fail();
  *     for (;;) {
- *         bkc_step(&ws, x, x_ref, &r);   x: roll, pitch, yaw (rad), p, q, r (rad/s);
- *         apply(r.u);                    x_ref: the desired six (rates 0 if none)
+ *         bkc_step_thrust(&ws, x, x_ref, thrust, &r);   x: roll, pitch, yaw (rad), p, q, r
+ *         apply(thrust, r.u);                           (rad/s); x_ref: the desired six
  *     }
- *     bkc_free(&ws);
  */
 #ifndef BKC_H
 #define BKC_H
@@ -37,16 +37,16 @@ extern "C" {
 /* ---- the bank's dimensions ---------------------------------------------------------- */
 #define BKC_NX 6          /* states [roll, pitch, yaw, p, q, r] */
 #define BKC_NU 3          /* inputs [tau_x, tau_y, tau_z] (N*m) */
-#define BKC_N @N@           /* horizon N */
+#define BKC_N @N@           /* horizon N (stages of the prediction) */
+#define BKC_NB @NB@           /* free moves of a plan (move blocks; N without blocking) */
 #define BKC_MR @MR@          /* controllers Mr */
 #define BKC_M @M@          /* operating points M */
-#define BKC_NI @NI@           /* rotor-limit rows on each input u_i */
+#define BKC_NI @NI@           /* rotor-limit rows on each move */
 #define BKC_NC @NC@           /* bounded predicted states */
-#define BKC_NV (BKC_NU * BKC_N)              /* QP variables U = [u_0; ...; u_{N-1}] */
-#define BKC_NG (BKC_NI * BKC_N + BKC_NC)     /* general QP rows: input rows, state rows */
-#define BKC_NB (BKC_NV + BKC_NG)             /* QP bounds: simple (U), then general */
-#define BKC_NQP (BKC_MR + 1)                 /* QP workspaces: one per controller + blended */
-#define BKC_DIM(n) ((n) > 0 ? (n) : 1)       /* array length of a dimension that may be 0 */
+#define BKC_NV (BKC_NU * BKC_NB)                      /* QP variables V = [v_0; ...; v_{NB-1}] */
+#define BKC_NM (BKC_NV + BKC_NI * BKC_NB + BKC_NC)    /* QP rows: simple bounds, input rows, state rows */
+#define BKC_NRINV (BKC_NV * (BKC_NV + 1) / 2)         /* packed upper triangle of R^-1 */
+#define BKC_DIM(n) ((n) > 0 ? (n) : 1)                /* array length of a dimension that may be 0 */
 #define BKC_SINGLE @SINGLE@           /* 1: float (single precision), 0: double */
 
 typedef @REAL@ bkc_real;
@@ -63,26 +63,50 @@ enum bkc_status {
                                    a non-finite one) were used */
 };
 
+/* ---- the solver's exit flags (bankc.runtime.activeset) -------------------------------- */
+enum bkc_solver_flag {
+    BKC_EXIT_NOT_SOLVED = 0,
+    BKC_EXIT_OPTIMAL = 1,
+    BKC_EXIT_INFEASIBLE = -1,
+    BKC_EXIT_ITERLIMIT = -4,
+    BKC_EXIT_NUMERICAL = -9
+};
+
+/* ---- what bkc_init returns ------------------------------------------------------------ */
+enum bkc_init_code {
+    BKC_INIT_OK = 0,
+    BKC_INIT_BAD_DATA = -1,       /* the const data's CRC-32 is not the one the export computed */
+    BKC_INIT_BAD_LAM = -2,        /* lam not in [0, 1] */
+    BKC_INIT_BAD_MODE = -3,       /* mode not one this library runs (see BKC_MODES_AVAILABLE) */
+    BKC_INIT_BAD_HYSTERESIS = -4, /* hysteresis not finite in [0, pi/2) rad */
+    BKC_INIT_BAD_PRIMAL_TOL = -5, /* primal_tol not finite in (0, 1) */
+    BKC_INIT_BAD_ZERO_TOL = -6,   /* zero_tol not finite in (0, primal_tol) */
+    BKC_INIT_BAD_ITER_LIMIT = -7  /* iter_limit not in 0..BKC_MAX_ITER_LIMIT */
+};
+#define BKC_MAX_ITER_LIMIT 100000
+
 /* ---- the rotors (bkc_step_thrust) ---------------------------------------------------- */
-#define BKC_THRUST_AWARE @THRUST_AWARE@   /* 1: the rotor rows' bounds follow the thrust (bank format 1.2,
-                                   input_limits "rotor"); 0: the stored (hover) bounds always */
+#define BKC_THRUST_AWARE @THRUST_AWARE@   /* 1: the rotor rows' bounds follow the thrust (input_limits
+                                   "rotor"); 0: the stored (hover) bounds always */
 #define BKC_THRUST_MIN @THRUST_MIN@  /* N: the collective thrust the rotors can produce, 4 kT w_min.. */
 #define BKC_THRUST_MAX @THRUST_MAX@  /* N: ..4 kT w_max */
 #define BKC_HOVER_THRUST @HOVER_THRUST@  /* N: m g, the thrust of bkc_step */
 
-/* soft-switching modes: "weights" blends P, Q, R (the paper); "models" also A, B */
-enum bkc_mode { BKC_MODE_WEIGHTS = 0, BKC_MODE_MODELS = 1 };
+/* switching modes (bankc.format.SWITCHING_MODES): "weights" (the paper; this library runs it
+   when every controller has the same P, Q, R, where it is the target's own QP), "models" (the
+   Python runtime only: it re-condenses and refactorizes the QP at every switch step), "moves"
+   (the first moves of the two controllers' own QPs blended) */
+enum bkc_mode { BKC_MODE_WEIGHTS = 0, BKC_MODE_MODELS = 1, BKC_MODE_MOVES = 2 };
+#define BKC_MODES_AVAILABLE "@MODES_AVAILABLE@"
 
 /* ---- settings: read by bkc_init only ------------------------------------------------- */
 typedef struct {
     bkc_real lam;          /* soft-switching lambda in [0, 1]; bank: @LAM@ */
     int mode;              /* enum bkc_mode; bank: @MODE_NAME@ */
-    bkc_real hysteresis;   /* selection hysteresis margin (rad, >= 0); bank: @HYSTERESIS@ */
-    /* DAQP settings (DAQPSettings' names and meaning; bkc_default_settings: DAQP's
-       defaults@SINGLE_NOTE@) */
-    bkc_real primal_tol, dual_tol, zero_tol, pivot_tol, progress_tol;
-    int cycle_tol, iter_limit;
-    bkc_real fval_bound, eps_prox, eta_prox, rel_subopt, abs_subopt, sing_tol, refactor_tol;
+    bkc_real hysteresis;   /* selection hysteresis margin (rad, [0, pi/2)); bank: @HYSTERESIS@ */
+    bkc_real primal_tol;   /* largest violation a solution keeps (the LDP's scaled units) */
+    bkc_real zero_tol;     /* below it a step's denominator or a multiplier's rate counts as 0 */
+    int iter_limit;        /* adds + drops per solve; 0: 4 BKC_NM (the Python runtime's default) */
 } bkc_settings;
 
 /* ---- result of one step --------------------------------------------------------------- */
@@ -91,90 +115,73 @@ typedef struct {
     int controller;        /* active controller (-1 before the first valid state) */
     int switching;         /* 1 while a soft switch is in progress */
     int status;            /* enum bkc_status */
-    int iterations;        /* DAQP iterations (0 when no solve ran) */
+    int iterations;        /* solver iterations (both QPs' in a switch of mode "moves") */
     int grid_point;        /* selected operating point (-1 as for controller) */
     int in_envelope;       /* 1 when the attitude lies inside the envelope */
-    int solver_flag;       /* DAQP exit flag (1 optimal, < 0 failures); 0 when no solve ran */
-    int non_finite;        /* 1 when DAQP reported success but returned NaN/Inf */
+    int solver_flag;       /* enum bkc_solver_flag; 0 when no solve ran */
 } bkc_result;
 
-/* ---- one QP workspace (a controller's, or the blended one) ---------------------------- */
-typedef struct {
-    bkc_real f[BKC_NV];              /* (3N,) linear term q = F e0 */
-    bkc_real bupper[BKC_NB];         /* (3N + ni N + nc,) DAQP upper bounds */
-    bkc_real blower[BKC_NB];         /* (3N + ni N + nc,) DAQP lower bounds */
-    bkc_real x[BKC_NV];              /* (3N,) DAQP's solution U */
-    int sense[BKC_NB];               /* (3N + ni N + nc,) constraint states handed to DAQP */
-    const bkc_real *H;               /* (3N, 3N) Hessian: the bank's, or bkc_workspace.blend_H */
-    const bkc_real *A;               /* (ni N + nc, 3N) general rows, scaled to unit norm */
-    const bkc_real *row_scale;       /* (nc,) 1 / norm of each state row */
-    bkc_real thrust;                 /* N: the thrust whose bounds the input rows hold, if has_thrust */
-    bkc_real guard_lo, guard_hi;     /* N*m: those bounds (every input row alike) */
-    int has_thrust;                  /* 0: the input rows hold the stored (hover) bounds */
-    int bounds_changed;              /* the input rows' bounds changed since the last solve */
-    int dirty;                       /* 1 after a failure: the next solve starts cold */
-    int has_solved;                  /* DAQP's working set is the last solve's */
-    void *daqp;                      /* DAQPProblem + DAQPWorkspace (opaque; bkc_init allocates) */
-} bkc_qp;
-
-/* ---- soft-switching schedule (softswitch.py): switches in progress, oldest first ------ */
+/* ---- the switching schedule: switches in progress, oldest first (softswitch.py) ------- */
 typedef struct {
     int base;                              /* controller before the oldest switch in progress */
     int current;                           /* the active controller (-1 before the first step) */
     int count, head;                       /* switches in the ring buffer, index of the oldest */
     long start[BKC_N + 1];                 /* (N+1,) ring buffer: step at which each began */
     int target[BKC_N + 1];                 /* (N+1,) its target controller */
-    bkc_real alpha[BKC_N * (BKC_N + 1)];   /* (N, N+1) alpha_k(0..N) of a switch s = k - k_s old */
-    bkc_real beta[BKC_N * (BKC_N + 1)];    /* (N, N+1) 1 - alpha */
-    int alive[BKC_N];                      /* (N,) a switch s steps old still blends */
-    bkc_real W[(BKC_N + 1) * BKC_MR];      /* (N+1, Mr) stage weights of the controllers */
-    bkc_real W_spare[(BKC_N + 1) * BKC_MR];
+    int alive[BKC_N];                      /* (N,) mode "weights": a switch s steps old still blends */
+    bkc_real alpha[BKC_N];                 /* (N,) mode "moves": lambda^s */
+    int source;                            /* mode "moves": controller switched from */
+    int on;                                /* mode "moves": a switch is in progress */
 } bkc_switch;
 
-/* ---- the blended QP: stage models and weights, condensed (eq. 8-9, varying horizon) --- */
+/* ---- the solver's working set (one for all controllers) ------------------------------- */
 typedef struct {
-    bkc_real A_seq[BKC_N * 36];            /* (N, 6, 6) */
-    bkc_real B_seq[BKC_N * 18];            /* (N, 6, 3) */
-    bkc_real Q_seq[BKC_N * 36];            /* (N, 6, 6) weights of e_1..e_N (last: P) */
-    bkc_real R_seq[BKC_N * 9];             /* (N, 3, 3) weights of u_0..u_{N-1} */
-    bkc_real Phi[BKC_NX * BKC_N * 6];      /* (6N, 6) free response */
-    bkc_real Gamma[BKC_NX * BKC_N * BKC_NV]; /* (6N, 3N) forced response */
-    bkc_real QG[BKC_NX * BKC_N * BKC_NV];  /* (6N, 3N) Qbar Gamma */
-    bkc_real F[BKC_NV * 6];                /* (3N, 6) */
-    bkc_real H[BKC_NV * BKC_NV];           /* (3N, 3N) */
-    bkc_real A[BKC_NG * BKC_NV > 0 ? BKC_NG * BKC_NV : 1]; /* (ni N + nc, 3N) general rows */
-    bkc_real row_scale[BKC_DIM(BKC_NC)];   /* (nc,) */
-    bkc_real Phi_rows[BKC_DIM(BKC_NC) * 6]; /* (nc, 6) Phi[state_rows] */
-} bkc_blend;
+    bkc_real J[BKC_NV * BKC_NV];           /* (n, n) orthogonal, by columns: C_A' = J[:, :k] R */
+    bkc_real R[BKC_NV * BKC_NV];           /* (n, n) upper triangular, by columns */
+    bkc_real z[BKC_NV], y[BKC_NV], c[BKC_NV], dv[BKC_NV], d[BKC_NV], r[BKC_NV]; /* (n,) */
+    bkc_real lam[BKC_NV];                  /* (n,) multipliers of the active rows */
+    bkc_real b_up[BKC_NM], b_lo[BKC_NM];   /* (m,) the rows' bounds in the LDP */
+    bkc_real w[BKC_NM];                    /* (m,) c_i' z of every row */
+    int act[BKC_NV];                       /* (n,) active rows, in the order they joined */
+    bkc_real side[BKC_NV];                 /* (n,) +1 upper bound, -1 lower bound */
+} bkc_solver;
 
 /* ---- the controller: the caller owns it (static storage), bkc_init fills it ------------- */
 typedef struct {
     /* configuration, from bkc_settings */
-    bkc_real lam, h2;                      /* lambda; twice the hysteresis (rad) */
-    int mode, blend, blend_weights;        /* blend: a switch builds a blended QP */
+    bkc_real lam, h2, primal_tol, zero_tol; /* lambda; twice the hysteresis (rad); tolerances */
+    int mode, iter_limit;
     bkc_real u_safe[BKC_NU];               /* (3,) the torque of INVALID_INPUT: 0 into the bounds */
     /* step state */
     long k;                                /* step counter (-1 before the first step) */
     int grid_point;                        /* operating point selected last */
     bkc_real e[BKC_NX];                    /* (6,) error state e0 = x - x_ref, angles wrapped */
-    bkc_real plan[BKC_NV];                 /* (3N,) last solved U */
+    bkc_real plan[BKC_NV];                 /* (3 NB,) last solved plan V */
     long plan_k;                           /* step of that solve */
     int has_plan;
-    bkc_real crow[BKC_DIM(BKC_NC)];        /* (nc,) Phi[rows] e0 + x_ref[rows % 6] */
-    bkc_switch sw;                         /* the switching schedule */
-    bkc_blend blended;                     /* the blended QP's buffers */
-    bkc_qp qp[BKC_NQP];                    /* QP workspaces: controllers 0..Mr-1, then blended */
+    bkc_real lower[BKC_NM], upper[BKC_NM]; /* (m,) the QP rows' bounds (box, input rows, state rows) */
+    bkc_real thrust;                       /* N: the thrust whose bounds the input rows hold */
+    bkc_real guard_lo, guard_hi;           /* N*m: those bounds (every input row alike) */
+    int has_thrust;                        /* 0: the input rows hold the stored (hover) bounds */
+    bkc_switch sw;
+    bkc_real V[BKC_NV], V_src[BKC_NV];     /* (3 NB,) the target's and the source's plans */
+    bkc_real V_free[BKC_NV];               /* (3 NB,) the unconstrained plan K e0 */
+    /* per controller: the active set of its last solve, checked first by the next */
+    short last_act[BKC_MR][BKC_NV];
+    signed char last_side[BKC_MR][BKC_NV];
+    int n_last[BKC_MR];
+    int dirty[BKC_MR];                     /* a failed solve: the next one forgets the active set */
+    bkc_solver sv;
 #ifdef BKC_FAULT_INJECTION
-    int faults[64], n_faults;              /* DAQP exit flags the next solves report (tests; >= N + 1, N <= 50) */
-    bkc_real neg_eye[BKC_NV * BKC_NV];
+    int faults[64], n_faults;              /* exit flags the next solves report (tests; >= N + 1, N <= 50) */
 #endif
 } bkc_workspace;
 
 /* ---- API -------------------------------------------------------------------------------- */
-/* The bank's switching settings and DAQP's default tolerances@SINGLE_NOTE@. */
+/* The bank's switching settings and the solver's default tolerances@SINGLE_NOTE@. */
 void bkc_default_settings(bkc_settings *settings);
-/* Set up the workspaces (mallocs DAQP's). 0 on success; -1 invalid settings; -2 out of
-   memory; < -2: DAQP setup failed (-100 + its exit flag). */
+/* Check the const data (CRC-32) and the settings, then set up the workspace: BKC_INIT_OK, or
+   the enum bkc_init_code naming what is wrong (the workspace is then unusable). */
 int bkc_init(bkc_workspace *ws, const bkc_settings *settings);
 /* One control step at hover thrust (the stored rotor limits). x: [roll, pitch, yaw (rad),
    p, q, r (rad/s)]; x_ref: desired [roll, pitch, yaw, p, q, r]. Never fails: res->status
@@ -185,22 +192,21 @@ void bkc_step(bkc_workspace *ws, const bkc_real x[BKC_NX], const bkc_real x_ref[
    bounds of that thrust (BKC_THRUST_AWARE banks). */
 void bkc_step_thrust(bkc_workspace *ws, const bkc_real x[BKC_NX], const bkc_real x_ref[BKC_NX],
                      bkc_real thrust, bkc_result *res);
-/* Forget the past: no switch in progress, no plan, cold solver workspaces. */
+/* Forget the past: no switch in progress, no plan, no remembered active sets. */
 void bkc_reset(bkc_workspace *ws);
-/* Release DAQP's memory. */
-void bkc_free(bkc_workspace *ws);
-/* Name of a status ("OK", ...) and of a DAQP exit flag ("EXIT_OPTIMAL", ...). */
+/* Names of a status ("OK", ...), a solver flag ("EXIT_OPTIMAL", ...), an init code. */
 const char *bkc_status_name(int status);
 const char *bkc_solver_flag_name(int flag);
+const char *bkc_init_name(int code);
 #ifdef BKC_FAULT_INJECTION
-/* Make the next solve (on whichever workspace) report this exit flag and wreck DAQP's
-   workspace, as tests/test_runtime_faults.py's FlakyDaqp does. 0, or -1 if the queue is full. */
+/* Make the next solve (of whichever controller) report this exit flag, as the Python tests'
+   FlakyBankc does. 0, or -1 if the queue is full. */
 int bkc_inject_fault(bkc_workspace *ws, int flag);
 #endif
 
-/* the bank's content digest (hex) and facts */
+/* the bank's content digest (hex) and the CRC-32 of the const data bkc_init checks */
 extern const char bkc_content_digest[];
-extern const char bkc_daqp_version[];
+extern const unsigned long bkc_data_crc32;
 
 #ifdef __cplusplus
 }
