@@ -1,0 +1,62 @@
+/* board.h -- the MPS2 facts the harness uses (QEMU hw/arm/mps2.c; AN386 and AN500 alike).
+ *
+ * SYSCLK is 25 MHz on every MPS2 image; the two CMSDK APB timers at 0x40000000 and
+ * 0x40001000 count it down (32 bits). Under `-icount shift=S` QEMU's virtual clock advances
+ * 2^S ns per guest instruction, so a timer tick (40 ns) is 2^S / 40 instructions apart:
+ * README.md, "Counting instructions".
+ */
+#ifndef MCU_BOARD_H
+#define MCU_BOARD_H
+
+#include <stdint.h>
+
+#define MCU_SYSCLK_HZ 25000000u
+
+/* CMSDK APB timer 0 (ARM DDI 0479, section 4.3) */
+#define MCU_TIMER0_BASE 0x40000000u
+#define MCU_TIMER_CTRL (*(volatile uint32_t *)(MCU_TIMER0_BASE + 0x00u))
+#define MCU_TIMER_VALUE (*(volatile uint32_t *)(MCU_TIMER0_BASE + 0x04u))
+#define MCU_TIMER_RELOAD (*(volatile uint32_t *)(MCU_TIMER0_BASE + 0x08u))
+#define MCU_TIMER_CTRL_ENABLE 1u
+
+/* System control block and the debug blocks of ARMv7-M (ARM DDI 0403) */
+#define MCU_SCB_CPACR (*(volatile uint32_t *)0xE000ED88u)   /* coprocessor access */
+#define MCU_SCB_CFSR (*(volatile uint32_t *)0xE000ED28u)    /* configurable fault status */
+#define MCU_SCB_HFSR (*(volatile uint32_t *)0xE000ED2Cu)    /* hard fault status */
+#define MCU_SCB_BFAR (*(volatile uint32_t *)0xE000ED38u)    /* bus fault address */
+#define MCU_DEMCR (*(volatile uint32_t *)0xE000EDFCu)       /* debug exception and monitor */
+#define MCU_DWT_CTRL (*(volatile uint32_t *)0xE0001000u)
+#define MCU_DWT_CYCCNT (*(volatile uint32_t *)0xE0001004u)
+#define MCU_SYST_CSR (*(volatile uint32_t *)0xE000E010u)    /* SysTick control and status */
+#define MCU_SYST_RVR (*(volatile uint32_t *)0xE000E014u)    /* SysTick reload */
+#define MCU_SYST_CVR (*(volatile uint32_t *)0xE000E018u)    /* SysTick current value */
+
+/* Start timer 0 free-running from 0xFFFFFFFF (no interrupt). */
+static inline void mcu_timer_start(void)
+{
+    MCU_TIMER_CTRL = 0u;
+    MCU_TIMER_RELOAD = 0xFFFFFFFFu;
+    MCU_TIMER_VALUE = 0xFFFFFFFFu;
+    MCU_TIMER_CTRL = MCU_TIMER_CTRL_ENABLE;
+}
+
+/* One read of the down-counter; the empty asm keeps the compiler from moving code across it. */
+static inline uint32_t mcu_timer_now(void)
+{
+    uint32_t v;
+    __asm__ volatile("" ::: "memory");
+    v = MCU_TIMER_VALUE;
+    __asm__ volatile("" ::: "memory");
+    return v;
+}
+
+/* Ticks elapsed from the read `early` to the read `late` (the counter runs down, wraps). */
+static inline uint32_t mcu_ticks(uint32_t early, uint32_t late) { return early - late; }
+
+/* Startup facts for the harness (startup.c) */
+extern uint32_t mcu_stack_used(void);      /* bytes of the stack ever written (high-water) */
+extern uint32_t mcu_stack_size(void);
+extern uint32_t mcu_heap_used(void);       /* sbrk high-water (bytes) */
+extern uint32_t mcu_heap_size(void);
+
+#endif /* MCU_BOARD_H */

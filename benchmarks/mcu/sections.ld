@@ -1,0 +1,35 @@
+/* sections.ld -- output sections of the harness, INCLUDEd by the board scripts after their
+ * MEMORY: code and constants in FLASH (QEMU loads the ELF there), .data copied to RAM by
+ * reset_handler, .bss zeroed, the heap from the end of .bss to the stack, the stack
+ * (STACK_SIZE, default 64 KiB) at the top of RAM. */
+ENTRY(reset_handler)
+STACK_SIZE = DEFINED(STACK_SIZE) ? STACK_SIZE : 0x10000;
+
+SECTIONS
+{
+    .isr_vector : { KEEP(*(.isr_vector)) } > FLASH
+    .text : { *(.text .text.*) *(.glue_7 .glue_7t .vfp11_veneer .v4_bx) } > FLASH
+    .rodata : { *(.rodata .rodata.*) } > FLASH
+    .ARM.exidx : { *(.ARM.exidx .ARM.exidx.* .gnu.linkonce.armexidx.*) } > FLASH
+    .data : ALIGN(8)
+    {
+        __data_start = .;
+        *(.data .data.*)
+        . = ALIGN(8);
+        __data_end = .;
+    } > RAM AT > FLASH
+    __data_load = LOADADDR(.data);
+    .bss (NOLOAD) : ALIGN(8)
+    {
+        __bss_start = .;
+        *(.bss .bss.* COMMON)
+        . = ALIGN(8);
+        __bss_end = .;
+    } > RAM
+    __heap_start = __bss_end;
+    __stack_top = ORIGIN(RAM) + LENGTH(RAM);
+    __stack_bottom = __stack_top - STACK_SIZE;
+    __heap_end = __stack_bottom;
+    ASSERT(__bss_end <= __stack_bottom, "RAM overflow: .data + .bss + STACK_SIZE exceed the board's RAM")
+    /DISCARD/ : { *(.init .fini .init_array* .fini_array* .preinit_array* .ctors .dtors) }
+}
