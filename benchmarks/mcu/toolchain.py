@@ -117,6 +117,7 @@ class Build:
 
     elf: Path
     map_file: Path
+    lib_dir: Path
     target: Target
     prefix: str
     precision: str
@@ -190,7 +191,7 @@ def build_harness(lib_dir, prefix: str, target: str, out_dir, *, stack_size: int
                             [*HARNESS_CFLAGS, f"-DBKC_PREFIX={prefix}", f"-I{lib}"], commands))
     elf = out / "harness.elf"
     map_file = _link(tools, tgt, [*objs, *harness], elf, commands, stack_size)
-    return Build(elf=elf, map_file=map_file, target=tgt, prefix=prefix, precision=precision,
+    return Build(elf=elf, map_file=map_file, lib_dir=lib, target=tgt, prefix=prefix, precision=precision,
                  library_objects=roles, harness_objects=tuple(p.name for p in harness),
                  commands=commands)
 

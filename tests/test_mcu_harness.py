@@ -1,0 +1,148 @@
+"""The bare-metal harness (benchmarks/mcu): the exported library of banks/tuned.h5 on QEMU's
+Cortex-M7 (double) and Cortex-M4F (single) boards gives the Python runtime's torques, its
+instruction counts are exact and the same on every run, the footprint adds up, and a
+library that cannot get its memory is reported as such. No timing thresholds: instruction
+counts are deterministic, wall times are not looked at. The QEMU tests are skipped, with the
+reason, without arm-none-eabi-gcc or qemu-system-arm."""
+
+from __future__ import annotations
+
+import shutil
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from bankc.export import export_bank  # noqa: E402
+from bankc.export.daqp_source import DaqpSourceError, daqp_source  # noqa: E402
+from bankc.runtime import load_bank  # noqa: E402
+from benchmarks.mcu import qemu, toolchain  # noqa: E402
+
+STEPS = 300
+TOOLS = ("arm-none-eabi-gcc", "arm-none-eabi-size", "arm-none-eabi-nm", "qemu-system-arm")
+needs_qemu = pytest.mark.skipif(
+    any(shutil.which(t) is None for t in TOOLS),
+    reason=f"needs {', '.join(TOOLS)} (Debian: apt-get install -y {toolchain.APT_PACKAGES})")
+
+
+@pytest.fixture(scope="module")
+def bank():
+    return load_bank(ROOT / "banks" / "tuned.h5")
+
+
+@pytest.fixture(scope="module")
+def trace(bank):
+    return qemu.make_trace(bank, STEPS, seed=1)
+
+
+@pytest.fixture(scope="module")
+def builds(tmp_path_factory, bank):
+    """tuned.h5 exported in double (built for m7) and single (built for m4)."""
+    try:
+        src = daqp_source()
+    except DaqpSourceError as exc:
+        pytest.skip(f"DAQP's C sources unavailable: {exc}")
+    root = tmp_path_factory.mktemp("mcu")
+    out = {}
+    for target in ("m7", "m4"):
+        precision = toolchain.TARGETS[target].precision
+        lib = root / precision
+        export_bank(bank, lib, precision=precision, prefix="tuned", daqp=src)
+        out[target] = toolchain.build_harness(lib, "tuned", target, root / f"build-{target}")
+    return out
+
+
+@needs_qemu
+@pytest.mark.slow
+@pytest.mark.parametrize("target", ["m7", "m4"])
+def test_torques_equal_the_python_runtime_and_two_concurrent_runs_count_alike(builds, bank, trace, target):
+    build = builds[target]
+    x, x_ref, thrust, no_thrust = trace
+    with ThreadPoolExecutor(2) as pool:   # two QEMUs at once: each loads the other core
+        runs = list(pool.map(lambda _: qemu.run_build(build, x, x_ref, thrust, no_thrust=no_thrust),
+                             range(2)))
+    a, b = runs
+    assert len(a["u"]) == STEPS
+    assert np.array_equal(a["ticks"], b["ticks"])
+    assert np.array_equal(a["instructions"], b["instructions"])
+    assert a["summary"] == b["summary"]
+    assert np.array_equal(a["u"], b["u"])
+    real = np.float64 if build.precision == "double" else np.float32
+    ref = qemu.host_reference(bank, *(np.asarray(v, real).astype(float) for v in (x, x_ref, thrust)),
+                              no_thrust)
+    cmp = qemu.compare(a, ref, build.precision)
+    assert cmp["steps_over"] == 0, cmp
+    assert cmp["status_equal"] == STEPS and cmp["controller_equal"] == STEPS, cmp
+    if build.precision == "double":
+        assert cmp["iterations_equal"] == STEPS, cmp
+    s = a["summary"]
+    assert s["init_status"] == 0 and s["steps"] == STEPS
+    assert s["heap_used"] > 0          # today's library mallocs DAQP's workspaces in init
+    assert 0 < s["stack_used"] < s["stack_size"]
+    assert (a["instructions"] > 0).all()
+
+
+@needs_qemu
+@pytest.mark.slow
+@pytest.mark.parametrize("target", ["m7", "m4"])
+def test_the_timer_counts_every_instruction_of_a_known_loop(target):
+    cal = qemu.calibrate(target)
+    assert cal["exit_code"] == 0, cal["stderr"]
+    # 2^10 ns per instruction of a 40 ns timer tick: 25.6 ticks per instruction
+    assert cal["ticks_per_instruction"] == pytest.approx(25.6, abs=1e-6)
+    # the bracket (first timer read, bl) costs the same whatever N: every loop instruction counted
+    assert set(cal["overhead"].values()) == {2}
+    assert cal["bracket_instructions"] == 1
+    # SysTick on the processor clock ticks with the timer (24 bits); DWT_CYCCNT is not emulated
+    assert all(cal["ticks"][f"loop_{n}_systick"] in (cal["ticks"][f"loop_{n}_timer"] + d for d in (-1, 0, 1))
+               for n in (1, 10, 100, 1000, 10000))
+    dwt = qemu.calibrate(target, dwt=True)
+    assert dwt["exit_code"] == 0 and all(dwt["ticks"][f"loop_{n}_dwt"] == 0 for n in (1, 10, 100))
+
+
+@needs_qemu
+@pytest.mark.slow
+def test_the_footprint_attributes_every_byte_and_the_workspace(builds):
+    fp = toolchain.footprint(builds["m7"])
+    roles = fp["by_role"]
+    assert fp["flash"] == fp["size"]["text"] + fp["size"]["data"]
+    assert fp["ram"] == fp["size"]["data"] + fp["size"]["bss"]
+    assert roles["bank data"]["rodata"] > 0 and roles["DAQP"]["text"] > 0 and roles["step"]["text"] > 0
+    assert roles["workspace"]["bss"] >= 8   # the harness's static tuned_workspace
+    assert fp["soft_double"] == []          # the M7 has a double FPU: no soft-float routine
+
+
+@needs_qemu
+@pytest.mark.slow
+def test_a_heap_too_small_for_init_is_reported_with_init_s_status(builds, trace, tmp_path):
+    build = builds["m7"]
+    fp = toolchain.footprint(build)
+    ram = 4 * 1024 * 1024
+    small = toolchain.build_harness(build.lib_dir, "tuned", "m7", tmp_path,
+                                    stack_size=ram - fp["ram"] - 16 * 1024)   # a 16 KiB heap
+    x, x_ref, thrust, no_thrust = trace
+    with pytest.raises(qemu.HarnessError, match=r"exited 3: the library's init failed \(PREFIX_init returned -2"):
+        qemu.run_build(small, x[:5], x_ref[:5], thrust[:5], no_thrust=no_thrust[:5])
+
+
+def test_a_missing_toolchain_is_named_with_its_packages(monkeypatch):
+    monkeypatch.setattr(toolchain.shutil, "which", lambda name: None)
+    with pytest.raises(toolchain.ToolchainMissing, match="arm-none-eabi-gcc.*qemu-system-arm.*apt-get install"):
+        toolchain.find_tools()
+
+
+def test_trace_files_round_trip_their_layout(tmp_path):
+    x = np.arange(12.0).reshape(2, 6)
+    n = qemu.write_trace(tmp_path / "in.bin", "single", x, -x, [1.5, 2.5], [False, True])
+    data = (tmp_path / "in.bin").read_bytes()
+    assert n == 2 and data[:4] == b"BKCI" and len(data) == 16 + 2 * (13 * 4 + 4)
+    rec = np.frombuffer(data[16:], qemu._in_dtype("single"))
+    assert rec["flags"].tolist() == [0, qemu.FLAG_NO_THRUST]
+    assert rec["thrust"].tolist() == [1.5, 2.5] and np.array_equal(rec["x_ref"], -x)
+    with pytest.raises(ValueError, match=r"x and x_ref must be \(n, 6\)"):
+        qemu.write_trace(tmp_path / "bad.bin", "double", x[:, :5], x)
