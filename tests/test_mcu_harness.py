@@ -95,8 +95,10 @@ def test_the_timer_counts_every_instruction_of_a_known_loop(target):
     assert cal["exit_code"] == 0, cal["stderr"]
     # 2^10 ns per instruction of a 40 ns timer tick: 25.6 ticks per instruction
     assert cal["ticks_per_instruction"] == pytest.approx(25.6, abs=1e-6)
-    # the bracket (first timer read, bl) costs the same whatever N: every loop instruction counted
-    assert set(cal["overhead"].values()) == {2}
+    # the bracket (first timer read, bl) costs the same whatever N: every loop instruction counted,
+    # also over the 200 M instructions of a loop past timer 0's wrap (unwrapped by the coarse counter)
+    assert set(cal["overhead"].values()) == {2} and 100_000_000 in cal["overhead"]
+    assert all(abs(r * 256 - 1) < 1e-4 for r in cal["coarse_per_tick"].values())
     assert cal["bracket_instructions"] == 1
     # SysTick on the processor clock ticks with the timer (24 bits); DWT_CYCCNT is not emulated
     assert all(cal["ticks"][f"loop_{n}_systick"] in (cal["ticks"][f"loop_{n}_timer"] + d for d in (-1, 0, 1))

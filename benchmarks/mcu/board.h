@@ -19,6 +19,16 @@
 #define MCU_TIMER_RELOAD (*(volatile uint32_t *)(MCU_TIMER0_BASE + 0x08u))
 #define MCU_TIMER_CTRL_ENABLE 1u
 
+/* CMSDK APB dual timer, its first counter (ARM DDI 0479, section 4.4): 32 bits, SYSCLK / 256,
+   free-running. It counts what timer 0 cannot: timer 0 wraps after 2^32 ticks (172 s of
+   virtual time, 167.8 M instructions at shift 10); this one after 256 times that. */
+#define MCU_DUAL_BASE 0x40002000u
+#define MCU_DUAL_LOAD (*(volatile uint32_t *)(MCU_DUAL_BASE + 0x00u))
+#define MCU_DUAL_VALUE (*(volatile uint32_t *)(MCU_DUAL_BASE + 0x04u))
+#define MCU_DUAL_CTRL (*(volatile uint32_t *)(MCU_DUAL_BASE + 0x08u))
+#define MCU_DUAL_CTRL_FREE_32_DIV256 0x8Au   /* enable, free-running, prescale 256, 32 bits, no IRQ */
+#define MCU_DUAL_PRESCALE 256u
+
 /* System control block and the debug blocks of ARMv7-M (ARM DDI 0403) */
 #define MCU_SCB_CPACR (*(volatile uint32_t *)0xE000ED88u)   /* coprocessor access */
 #define MCU_SCB_CFSR (*(volatile uint32_t *)0xE000ED28u)    /* configurable fault status */
@@ -31,13 +41,16 @@
 #define MCU_SYST_RVR (*(volatile uint32_t *)0xE000E014u)    /* SysTick reload */
 #define MCU_SYST_CVR (*(volatile uint32_t *)0xE000E018u)    /* SysTick current value */
 
-/* Start timer 0 free-running from 0xFFFFFFFF (no interrupt). */
+/* Start timer 0 and the dual timer's coarse counter free-running from 0xFFFFFFFF (no interrupt). */
 static inline void mcu_timer_start(void)
 {
     MCU_TIMER_CTRL = 0u;
     MCU_TIMER_RELOAD = 0xFFFFFFFFu;
     MCU_TIMER_VALUE = 0xFFFFFFFFu;
     MCU_TIMER_CTRL = MCU_TIMER_CTRL_ENABLE;
+    MCU_DUAL_CTRL = 0u;
+    MCU_DUAL_LOAD = 0xFFFFFFFFu;
+    MCU_DUAL_CTRL = MCU_DUAL_CTRL_FREE_32_DIV256;
 }
 
 /* One read of the down-counter; the empty asm keeps the compiler from moving code across it. */
@@ -52,6 +65,25 @@ static inline uint32_t mcu_timer_now(void)
 
 /* Ticks elapsed from the read `early` to the read `late` (the counter runs down, wraps). */
 static inline uint32_t mcu_ticks(uint32_t early, uint32_t late) { return early - late; }
+
+/* One read of the coarse counter (SYSCLK / 256), taken outside the exact bracket. */
+static inline uint32_t mcu_coarse_now(void)
+{
+    uint32_t v;
+    __asm__ volatile("" ::: "memory");
+    v = MCU_DUAL_VALUE;
+    __asm__ volatile("" ::: "memory");
+    return v;
+}
+
+/* The exact tick count of a bracket: timer 0's `fine` ticks (exact modulo 2^32) plus the
+   multiple of 2^32 the coarse counter's `coarse` ticks (x 256, read just outside) call for. */
+static inline uint64_t mcu_unwrap(uint32_t fine, uint32_t coarse)
+{
+    uint64_t approx = (uint64_t)coarse * MCU_DUAL_PRESCALE;
+    uint64_t wraps = approx > fine ? (approx - fine + 0x80000000u) >> 32 : 0u;
+    return ((uint64_t)wraps << 32) + fine;
+}
 
 /* Startup facts for the harness (startup.c) */
 extern uint32_t mcu_stack_used(void);      /* bytes of the stack ever written (high-water) */

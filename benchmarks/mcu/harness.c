@@ -11,7 +11,7 @@
  *           record  R x[6], R x_ref[6], R thrust, u32 flags (bit 0: no thrust: <prefix>_step)
  *   OUTPUT  header  "BKCO", u32 version (1), u32 R, u32 records
  *           record  R u[3], i32 status, i32 controller, i32 iterations, u32 instructions,
- *                   u32 ticks
+ *                   u64 ticks
  *           trailer "BKCS" and the u32 fields of write_summary()
  * Exit code: 0 done, 2 bad command line or input, 3 init failed (the summary is written),
  * 4 output not written, 70 a fault (startup.c).
@@ -37,7 +37,6 @@ typedef LIB(real) real_t;
 
 #define FORMAT_VERSION 1u
 #define IN_RECORD (13 * sizeof(real_t) + 4)
-#define OUT_RECORD (3 * sizeof(real_t) + 5 * 4)
 #define FLAG_NO_THRUST 1u
 #define CALIB_SHORT 1000u        /* the two calibration loops: 2 n + 1 instructions each */
 #define CALIB_LONG 1001000u
@@ -94,12 +93,24 @@ static int parse_cmdline(char *line, char **in, char **out)
     return 0;
 }
 
+/* Time `call` between two reads of timer 0 (exact modulo 2^32 ticks), the coarse counter
+   read just outside them to unwrap; `ticks` (uint64_t) gets the total. */
+#define TIMED(call, ticks)                                                    \
+    do {                                                                      \
+        uint32_t c0_ = mcu_coarse_now(), f0_ = mcu_timer_now(), f1_, c1_;     \
+        call;                                                                 \
+        f1_ = mcu_timer_now();                                                \
+        c1_ = mcu_coarse_now();                                               \
+        (ticks) = mcu_unwrap(mcu_ticks(f0_, f1_), c0_ - c1_);                 \
+    } while (0)
+
 /* instructions of `ticks` timer ticks, less the bracket: rounded to the nearest */
-static uint32_t to_instructions(uint32_t ticks, uint32_t bracket, uint32_t calib_dt, uint32_t calib_dn)
+static uint32_t to_instructions(uint64_t ticks, uint32_t bracket, uint32_t calib_dt, uint32_t calib_dn)
 {
-    int64_t net = (int64_t)ticks - (int64_t)bracket;
-    if (net <= 0) return 0;
-    return (uint32_t)(((uint64_t)net * calib_dn + calib_dt / 2u) / calib_dt);
+    uint64_t n;
+    if (ticks <= bracket) return 0;
+    n = ((ticks - bracket) * calib_dn + calib_dt / 2u) / calib_dt;
+    return n > 0xFFFFFFFFu ? 0xFFFFFFFFu : (uint32_t)n;
 }
 
 struct summary {
@@ -134,7 +145,8 @@ int main(void)
     static unsigned char rec[IN_RECORD], hdr[16];
     char *in_path, *out_path;
     int in_handle, init_status;
-    uint32_t count, k, t0, ticks, calib_dt, calib_dn;
+    uint32_t count, k, calib_dt, calib_dn;
+    uint64_t ticks;
     struct summary sum;
     LIB(settings) settings;
     LIB(result) res;
@@ -179,9 +191,7 @@ int main(void)
     out_u32(count);
 
     LIB(default_settings)(&settings);
-    t0 = mcu_timer_now();
-    init_status = LIB(init)(&ws, &settings);
-    ticks = mcu_ticks(t0, mcu_timer_now());
+    TIMED(init_status = LIB(init)(&ws, &settings), ticks);
     sum.init_status = (uint32_t)init_status;
     sum.init_instructions = to_instructions(ticks, sum.bracket_ticks, calib_dt, calib_dn);
     if (init_status == 0) {
@@ -192,21 +202,17 @@ int main(void)
             memcpy(x_ref, rec + sizeof x, sizeof x_ref);
             memcpy(&thrust, rec + 12 * sizeof(real_t), sizeof thrust);
             flags = get_u32(rec + 13 * sizeof(real_t));
-            if (flags & FLAG_NO_THRUST) {
-                t0 = mcu_timer_now();
-                LIB(step)(&ws, x, x_ref, &res);
-                ticks = mcu_ticks(t0, mcu_timer_now());
-            } else {
-                t0 = mcu_timer_now();
-                LIB(step_thrust)(&ws, x, x_ref, thrust, &res);
-                ticks = mcu_ticks(t0, mcu_timer_now());
-            }
+            if (flags & FLAG_NO_THRUST)
+                TIMED(LIB(step)(&ws, x, x_ref, &res), ticks);
+            else
+                TIMED(LIB(step_thrust)(&ws, x, x_ref, thrust, &res), ticks);
             out_put(res.u, 3 * sizeof(real_t));
             out_u32((uint32_t)res.status);
             out_u32((uint32_t)res.controller);
             out_u32((uint32_t)res.iterations);
             out_u32(to_instructions(ticks, sum.bracket_ticks, calib_dt, calib_dn));
-            out_u32(ticks);
+            out_u32((uint32_t)ticks);
+            out_u32((uint32_t)(ticks >> 32));
             sum.steps++;
         }
     }

@@ -40,7 +40,7 @@ from benchmarks.mcu.toolchain import TARGETS, BuildError, ToolchainMissing  # no
 
 __all__ = ["ICOUNT_SHIFT", "TICK_NS", "TOLERANCE", "HarnessError", "ToolchainMissing", "BuildError",
            "write_trace", "read_results", "qemu_command", "run_build", "run_library", "calibrate",
-           "make_trace", "host_reference", "compare", "main"]
+           "make_trace", "sweep_trace", "TRACES", "host_reference", "compare", "main"]
 
 #: -icount shift: 2^10 ns of QEMU's virtual clock per instruction, 25.6 ticks of the 25 MHz timer.
 ICOUNT_SHIFT = 10
@@ -73,7 +73,7 @@ def _in_dtype(precision: str) -> np.dtype:
 def _out_dtype(precision: str) -> np.dtype:
     r = _REAL[precision]
     return np.dtype([("u", r, 3), ("status", "<i4"), ("controller", "<i4"), ("iterations", "<i4"),
-                     ("instructions", "<u4"), ("ticks", "<u4")])
+                     ("instructions", "<u4"), ("ticks", "<u8")])
 
 
 def write_trace(path, precision: str, x, x_ref, thrust=None, no_thrust=None) -> int:
@@ -146,7 +146,7 @@ def qemu_command(machine: str, elf, args: list[str]) -> list[str]:
     """The QEMU command line: deterministic instruction counting, semihosting, no devices used."""
     sh = ",".join(["enable=on", "target=native"] + [f"arg={a}" for a in args])
     return [toolchain.find_tools()["qemu"], "-M", machine, "-nodefaults", "-display", "none",
-            "-monitor", "none", "-serial", "null", "-net", "none",
+            "-monitor", "none", "-serial", "null",
             "-icount", f"shift={ICOUNT_SHIFT},align=off,sleep=off",
             "-semihosting-config", sh, "-kernel", str(elf)]
 
@@ -159,6 +159,12 @@ def _qemu(machine, elf, args, cwd, timeout_s) -> tuple[subprocess.CompletedProce
     except subprocess.TimeoutExpired:
         raise HarnessError(f"QEMU did not finish within {timeout_s} s: {' '.join(cmd)}") from None
     return res, time.perf_counter() - t0
+
+
+def _stderr(text: str) -> str:
+    """QEMU's stderr less the board's warning about its unconnected ethernet."""
+    lines = [ln for ln in text.splitlines() if "has no peer" not in ln]
+    return "\n".join(lines)[-2000:]
 
 
 def run_build(build, x, x_ref, thrust=None, *, no_thrust=None, timeout_s: float = 1800.0,
@@ -193,7 +199,7 @@ def run_build(build, x, x_ref, thrust=None, *, no_thrust=None, timeout_s: float 
             extra = (f" (PREFIX_init returned {s['init_status']}; heap used {s['heap_used']} of "
                      f"{s['heap_size']} bytes)")
         raise HarnessError(f"harness on {build.target.machine} exited {res.returncode}: {why}{extra}\n"
-                           f"{res.stderr.strip()[-2000:]}")
+                           f"{_stderr(res.stderr)}")
     s = out["summary"]
     out["ticks_per_instruction"] = ((s["calib_long_ticks"] - s["calib_short_ticks"])
                                     / (2.0 * (s["calib_long_n"] - s["calib_short_n"])))
@@ -264,10 +270,14 @@ def calibrate(target: str, *, dwt: bool = False, timeout_s: float = 120.0) -> di
     a, b = loops[-2], loops[-1]
     tpi = (ticks[f"loop_{b}_timer"] - ticks[f"loop_{a}_timer"]) / (2.0 * (b - a))
     instr = {n: round(ticks[f"loop_{n}_timer"] / tpi) for n in loops}
+    wide = sorted(int(k.split("_")[1]) for k in ticks if k.endswith("_wide"))
+    instr.update({n: round(ticks[f"loop_{n}_wide"] / tpi) for n in wide})
     return dict(ticks=ticks, ticks_per_instruction=tpi, expected_ticks_per_instruction=2 ** ICOUNT_SHIFT / TICK_NS,
-                instructions=instr, overhead={n: instr[n] - (2 * n + 1) for n in loops},
+                instructions=instr, overhead={n: instr[n] - (2 * n + 1) for n in instr},
+                coarse_per_tick={n: ticks[f"loop_{n}_coarse"] / ticks[f"loop_{n}_timer"]
+                                 for n in loops if f"loop_{n}_coarse" in ticks},
                 bracket_instructions=round(ticks["bracket_timer"] / tpi), exit_code=res.returncode,
-                stderr=res.stderr)
+                stderr=_stderr(res.stderr))
 
 
 # ---- the benchmark: trace, Python reference, report ---------------------------------------------
@@ -301,6 +311,28 @@ def make_trace(bank, steps: int, seed: int = 0):
     thrust = hover * (1.05 + 0.55 * np.sin(2 * np.pi * t / 1.7))
     no_thrust = (np.arange(steps) % 10) == 9
     return x, x_ref, thrust, no_thrust
+
+
+def sweep_trace(bank, steps: int, *, thrust: bool, seed: int = 0):
+    """bench_runtime.py's trajectory (roll +-55, pitch +-50 deg sines, references 50 ms ahead):
+    the trace of the repository's host step timings. ``thrust``: its thrust sine (hover
+    +-30 %) through PREFIX_step_thrust; else PREFIX_step (hover) on every step."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    import bench_runtime
+
+    x, ref3 = bench_runtime.trajectory(steps, seed)
+    x_ref = np.zeros((steps, 6))
+    x_ref[:, :3] = ref3
+    if not thrust:
+        return x, x_ref, None, None
+    hover = float(bank.mass) * 9.80665
+    t = np.arange(steps) * float(bank.sample_time)
+    return x, x_ref, hover * (1.0 + 0.3 * np.sin(2 * np.pi * t / 1.7)), None
+
+
+TRACES = {"envelope": lambda bank, steps, seed: make_trace(bank, steps, seed),
+          "sweep": lambda bank, steps, seed: sweep_trace(bank, steps, thrust=False, seed=seed),
+          "sweep-thrust": lambda bank, steps, seed: sweep_trace(bank, steps, thrust=True, seed=seed)}
 
 
 def host_reference(bank, x, x_ref, thrust=None, no_thrust=None) -> dict:
@@ -394,8 +426,13 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=3000, help="trace length (default 3000)")
     ap.add_argument("--quick", action="store_true", help="300 steps")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--trace", choices=sorted(TRACES), default="envelope",
+                    help="envelope: make_trace (set-point steps, thrust 0.5-1.6 hover, every 10th "
+                         "step without thrust); sweep / sweep-thrust: bench_runtime.py's trajectory")
     ap.add_argument("--determinism", action="store_true",
                     help="run the trace a second time with the host's other core busy; compare counts")
+    ap.add_argument("--library-cflags", default="",
+                    help="extra compiler flags for the library's files (experiments)")
     ap.add_argument("--keep", help="keep the exports and builds in this folder")
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per QEMU run")
     args = ap.parse_args(argv)
@@ -409,7 +446,7 @@ def main(argv=None) -> int:
         return 2
     steps = 300 if args.quick else args.steps
     bank = load_bank(args.bank)
-    x, x_ref, thrust, no_thrust = make_trace(bank, steps, args.seed)
+    x, x_ref, thrust, no_thrust = TRACES[args.trace](bank, steps, args.seed)
     rows, ok = [], True
     with tempfile.TemporaryDirectory(prefix="bankc-mcu-") as tmp:
         root = Path(args.keep) if args.keep else Path(tmp)
@@ -419,7 +456,8 @@ def main(argv=None) -> int:
             lib = root / f"{Path(args.bank).stem}-{precision}"
             if not (lib / "bank.h").is_file():
                 export_bank(bank, lib, precision=precision, prefix="bank")
-            build = toolchain.build_harness(lib, "bank", target, root / f"build-{target}-{precision}")
+            build = toolchain.build_harness(lib, "bank", target, root / f"build-{target}-{precision}",
+                                            library_cflags=args.library_cflags.split())
             fp = toolchain.footprint(build)
             out = run_build(build, x, x_ref, thrust, no_thrust=no_thrust, timeout_s=args.timeout)
             out["precision"] = precision
@@ -438,11 +476,13 @@ def main(argv=None) -> int:
                        "core busy" if same else "DIFFERENT counts on a second run")
                 ok &= same
             if precision not in refs:
-                xi, ri, ti = (np.asarray(a, dtype=_REAL[precision]).astype(float) for a in (x, x_ref, thrust))
+                xi, ri = (np.asarray(a, dtype=_REAL[precision]).astype(float) for a in (x, x_ref))
+                ti = None if thrust is None else np.asarray(thrust, dtype=_REAL[precision]).astype(float)
                 refs[precision] = host_reference(bank, xi, ri, ti, no_thrust)
             cmp = compare(out, refs[precision], precision)
             ok &= cmp["steps_over"] == 0
             rows.append(_report(args.bank, target, out, cmp, fp, steps, det))
+            rows[-1]["trace"] = args.trace
     print(json.dumps(dict(benchmark="mcu_qemu", rows=rows)))
     return 0 if ok else 1
 

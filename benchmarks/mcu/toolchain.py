@@ -156,7 +156,8 @@ def _link(tools, target, objs, elf, commands, stack_size) -> Path:
     return map_file
 
 
-def build_harness(lib_dir, prefix: str, target: str, out_dir, *, stack_size: int | None = None) -> Build:
+def build_harness(lib_dir, prefix: str, target: str, out_dir, *, stack_size: int | None = None,
+                  library_cflags=()) -> Build:
     """Compile an exported library with the harness for a target; returns the linked build.
 
     Parameters
@@ -170,6 +171,9 @@ def build_harness(lib_dir, prefix: str, target: str, out_dir, *, stack_size: int
         Where objects, ``harness.elf`` and ``harness.map`` go (created).
     stack_size : int, optional
         Bytes of stack at the top of RAM (sections.ld's default: 64 KiB).
+    library_cflags : sequence of str
+        Extra flags for the library's three files only (experiments, e.g. README.md's
+        ``-fsingle-precision-constant``).
 
     Raises
     ------
@@ -183,7 +187,8 @@ def build_harness(lib_dir, prefix: str, target: str, out_dir, *, stack_size: int
     precision = library_precision(lib, prefix)
     commands: list = []
     roles = {f"{prefix}.o": "step", f"{prefix}_data.o": "bank data", f"{prefix}_daqp.o": "DAQP"}
-    objs = [_compile(tools, tgt, lib / (Path(name).stem + ".c"), out / name, [f"-I{lib}"], commands)
+    objs = [_compile(tools, tgt, lib / (Path(name).stem + ".c"), out / name,
+                     [f"-I{lib}", *library_cflags], commands)
             for name in roles]
     harness = [_compile(tools, tgt, HERE / src, out / (Path(src).stem + ".o"), HARNESS_CFLAGS, commands)
                for src in HARNESS_SOURCES]
