@@ -33,7 +33,13 @@
 #define MCU_SCB_CPACR (*(volatile uint32_t *)0xE000ED88u)   /* coprocessor access */
 #define MCU_SCB_CFSR (*(volatile uint32_t *)0xE000ED28u)    /* configurable fault status */
 #define MCU_SCB_HFSR (*(volatile uint32_t *)0xE000ED2Cu)    /* hard fault status */
+#define MCU_SCB_MMFAR (*(volatile uint32_t *)0xE000ED34u)   /* memory-management fault address */
 #define MCU_SCB_BFAR (*(volatile uint32_t *)0xE000ED38u)    /* bus fault address */
+#define MCU_SCB_SHCSR (*(volatile uint32_t *)0xE000ED24u)   /* system handler control and state */
+#define MCU_MPU_CTRL (*(volatile uint32_t *)0xE000ED94u)    /* PMSAv7 MPU */
+#define MCU_MPU_RNR (*(volatile uint32_t *)0xE000ED98u)
+#define MCU_MPU_RBAR (*(volatile uint32_t *)0xE000ED9Cu)
+#define MCU_MPU_RASR (*(volatile uint32_t *)0xE000EDA0u)
 #define MCU_DEMCR (*(volatile uint32_t *)0xE000EDFCu)       /* debug exception and monitor */
 #define MCU_DWT_CTRL (*(volatile uint32_t *)0xE0001000u)
 #define MCU_DWT_CYCCNT (*(volatile uint32_t *)0xE0001004u)

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
+import shutil
 import struct
 import subprocess
 import sys
@@ -167,6 +169,18 @@ def _stderr(text: str) -> str:
     return "\n".join(lines)[-2000:]
 
 
+def _fault_functions(elf, stderr: str) -> str:
+    """' in F (called from G)': the functions of the fault report's pc and lr (addr2line)."""
+    m = re.search(r"fault pc=([0-9a-f]{8}) lr=([0-9a-f]{8})", stderr)
+    tool = shutil.which("arm-none-eabi-addr2line")
+    if m is None or tool is None:
+        return ""
+    res = subprocess.run([tool, "-f", "-e", str(elf), "0x" + m.group(1), "0x" + m.group(2)],
+                         capture_output=True, text=True, timeout=60)
+    names = res.stdout.splitlines()[0::2]
+    return f" in {names[0]} (called from {names[1]})" if len(names) == 2 else ""
+
+
 def run_build(build, x, x_ref, thrust=None, *, no_thrust=None, timeout_s: float = 1800.0,
               work_dir=None) -> dict:
     """Run a built harness on one trace.
@@ -190,7 +204,12 @@ def run_build(build, x, x_ref, thrust=None, *, no_thrust=None, timeout_s: float 
         write_trace(wd / "in.bin", build.precision, x, x_ref, thrust, no_thrust)
         res, seconds = _qemu(build.target.machine, Path(build.elf).resolve(),
                              ["harness", "in.bin", "out.bin"], wd, timeout_s)
-        out = read_results(wd / "out.bin", build.precision) if (wd / "out.bin").is_file() else None
+        try:
+            out = read_results(wd / "out.bin", build.precision)
+        except (OSError, HarnessError):
+            if res.returncode == 0:
+                raise
+            out = None
     if res.returncode != 0:
         why = EXIT_CODES.get(res.returncode, "unknown")
         extra = ""
@@ -198,6 +217,8 @@ def run_build(build, x, x_ref, thrust=None, *, no_thrust=None, timeout_s: float 
             s = out["summary"]
             extra = (f" (PREFIX_init returned {s['init_status']}; heap used {s['heap_used']} of "
                      f"{s['heap_size']} bytes)")
+        if res.returncode == 70:
+            extra = _fault_functions(build.elf, res.stderr)
         raise HarnessError(f"harness on {build.target.machine} exited {res.returncode}: {why}{extra}\n"
                            f"{_stderr(res.stderr)}")
     s = out["summary"]
@@ -433,6 +454,9 @@ def main(argv=None) -> int:
                     help="run the trace a second time with the host's other core busy; compare counts")
     ap.add_argument("--library-cflags", default="",
                     help="extra compiler flags for the library's files (experiments)")
+    ap.add_argument("--ram-kib", type=int,
+                    help="use only this much of the board's RAM (a smaller part's, contiguous)")
+    ap.add_argument("--stack-kib", type=int, help="stack size (default 64 KiB)")
     ap.add_argument("--keep", help="keep the exports and builds in this folder")
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per QEMU run")
     args = ap.parse_args(argv)
@@ -456,10 +480,20 @@ def main(argv=None) -> int:
             lib = root / f"{Path(args.bank).stem}-{precision}"
             if not (lib / "bank.h").is_file():
                 export_bank(bank, lib, precision=precision, prefix="bank")
-            build = toolchain.build_harness(lib, "bank", target, root / f"build-{target}-{precision}",
-                                            library_cflags=args.library_cflags.split())
-            fp = toolchain.footprint(build)
-            out = run_build(build, x, x_ref, thrust, no_thrust=no_thrust, timeout_s=args.timeout)
+            try:
+                build = toolchain.build_harness(
+                    lib, "bank", target, root / f"build-{target}-{precision}",
+                    library_cflags=args.library_cflags.split(),
+                    stack_size=None if args.stack_kib is None else args.stack_kib * 1024,
+                    ram_limit=None if args.ram_kib is None else args.ram_kib * 1024)
+                fp = toolchain.footprint(build)
+                out = run_build(build, x, x_ref, thrust, no_thrust=no_thrust, timeout_s=args.timeout)
+            except (BuildError, HarnessError) as exc:
+                print(f"\n{args.bank} on {TARGETS[target].machine} ({target}, {precision}): {exc}")
+                rows.append(dict(bank=str(args.bank), target=target, precision=precision,
+                                 error=str(exc).splitlines()[0][-300:]))
+                ok = False
+                continue
             out["precision"] = precision
             det = None
             if args.determinism:

@@ -144,12 +144,14 @@ def _compile(tools, target, src, obj, flags, commands) -> Path:
     return Path(obj)
 
 
-def _link(tools, target, objs, elf, commands, stack_size) -> Path:
+def _link(tools, target, objs, elf, commands, stack_size, ram_limit=None) -> Path:
     map_file = Path(elf).with_suffix(".map")
     cmd = [tools["gcc"], *target.cpu_flags, *LDFLAGS, f"-Wl,-Map={map_file}", f"-L{HERE}",
            "-T", target.linker_script]
     if stack_size is not None:
         cmd.append(f"-Wl,--defsym=STACK_SIZE={int(stack_size)}")
+    if ram_limit is not None:
+        cmd.append(f"-Wl,--defsym=RAM_LIMIT={int(ram_limit)}")
     cmd += [*objs, "-Wl,--start-group", "-lc", "-lm", "-lgcc", "-Wl,--end-group", "-o", elf]
     commands.append(" ".join(map(str, cmd)))
     _run(cmd)
@@ -157,7 +159,7 @@ def _link(tools, target, objs, elf, commands, stack_size) -> Path:
 
 
 def build_harness(lib_dir, prefix: str, target: str, out_dir, *, stack_size: int | None = None,
-                  library_cflags=()) -> Build:
+                  ram_limit: int | None = None, library_cflags=()) -> Build:
     """Compile an exported library with the harness for a target; returns the linked build.
 
     Parameters
@@ -171,6 +173,10 @@ def build_harness(lib_dir, prefix: str, target: str, out_dir, *, stack_size: int
         Where objects, ``harness.elf`` and ``harness.map`` go (created).
     stack_size : int, optional
         Bytes of stack at the top of RAM (sections.ld's default: 64 KiB).
+    ram_limit : int, optional
+        Bytes of RAM to use from the board's 4 MiB (a smaller part's RAM): .data, .bss, heap
+        and stack must fit in it (the link fails when the static part does not, the
+        library's init when its heap does not).
     library_cflags : sequence of str
         Extra flags for the library's three files only (experiments, e.g. README.md's
         ``-fsingle-precision-constant``).
@@ -195,7 +201,7 @@ def build_harness(lib_dir, prefix: str, target: str, out_dir, *, stack_size: int
     harness.append(_compile(tools, tgt, HERE / "harness.c", out / "harness.o",
                             [*HARNESS_CFLAGS, f"-DBKC_PREFIX={prefix}", f"-I{lib}"], commands))
     elf = out / "harness.elf"
-    map_file = _link(tools, tgt, [*objs, *harness], elf, commands, stack_size)
+    map_file = _link(tools, tgt, [*objs, *harness], elf, commands, stack_size, ram_limit)
     return Build(elf=elf, map_file=map_file, lib_dir=lib, target=tgt, prefix=prefix, precision=precision,
                  library_objects=roles, harness_objects=tuple(p.name for p in harness),
                  commands=commands)
