@@ -1,7 +1,8 @@
 """The bare-metal harness (benchmarks/mcu): the exported library of banks/tuned.h5 on QEMU's
 Cortex-M7 (double) and Cortex-M4F (single) boards gives the Python runtime's torques, its
 instruction counts are exact and the same on every run, the footprint adds up, and a
-library that cannot get its memory is reported as such. No timing thresholds: instruction
+library that cannot get its memory is reported as such (init's -2, or the fault of a store
+through NULL). No timing thresholds: instruction
 counts are deterministic, wall times are not looked at. The QEMU tests are skipped, with the
 reason, without arm-none-eabi-gcc or qemu-system-arm."""
 
@@ -121,14 +122,19 @@ def test_the_footprint_attributes_every_byte_and_the_workspace(builds):
 
 @needs_qemu
 @pytest.mark.slow
-def test_a_heap_too_small_for_init_is_reported_with_init_s_status(builds, trace, tmp_path):
+@pytest.mark.parametrize("heap, message", [
+    # the library's own first calloc fails: init says so
+    (0, r"exited 3: the library's init failed \(PREFIX_init returned -2"),
+    # a DAQP malloc inside init fails (unchecked): its store through NULL hits the read-only flash
+    (16 * 1024, r"exited 70: a fault .* in \w+.*\n.*mmfar=0000.*\n.*the heap ran out before the fault"),
+])
+def test_a_heap_too_small_for_init_is_reported(builds, trace, tmp_path, heap, message):
     build = builds["m7"]
     fp = toolchain.footprint(build)
-    ram = 4 * 1024 * 1024
     small = toolchain.build_harness(build.lib_dir, "tuned", "m7", tmp_path,
-                                    stack_size=ram - fp["ram"] - 16 * 1024)   # a 16 KiB heap
+                                    stack_size=4 * 1024 * 1024 - fp["ram"] - heap)
     x, x_ref, thrust, no_thrust = trace
-    with pytest.raises(qemu.HarnessError, match=r"exited 3: the library's init failed \(PREFIX_init returned -2"):
+    with pytest.raises(qemu.HarnessError, match=message):
         qemu.run_build(small, x[:5], x_ref[:5], thrust[:5], no_thrust=no_thrust[:5])
 
 
