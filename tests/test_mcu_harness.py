@@ -81,6 +81,13 @@ def test_torques_equal_the_python_runtime_and_two_concurrent_runs_count_alike(bu
     assert cmp["status_equal"] == STEPS and cmp["controller_equal"] == STEPS, cmp
     if build.precision == "double":
         assert cmp["iterations_equal"] == STEPS, cmp
+    # the same library compiled for this host (cc, glibc): the MCU's build runs it alike (measured:
+    # bit for bit on 3,000 steps of both precisions), so a deviation from the Python runtime is the
+    # library's precision, not the cross toolchain's
+    host = qemu.compare(a, qemu.host_reference(bank, *(np.asarray(v, real).astype(float) for v in (x, x_ref, thrust)),
+                                               no_thrust, precision=build.precision), build.precision)
+    assert host["max_du"] <= (1e-12 if build.precision == "double" else 1e-6), host
+    assert host["status_equal"] == host["controller_equal"] == host["iterations_equal"] == STEPS, host
     s = a["summary"]
     assert s["init_status"] == 0 and s["steps"] == STEPS
     assert s["heap_used"] > 0          # today's library mallocs DAQP's workspaces in init

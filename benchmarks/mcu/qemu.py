@@ -356,11 +356,16 @@ TRACES = {"envelope": lambda bank, steps, seed: make_trace(bank, steps, seed),
           "sweep-thrust": lambda bank, steps, seed: sweep_trace(bank, steps, thrust=True, seed=seed)}
 
 
-def host_reference(bank, x, x_ref, thrust=None, no_thrust=None) -> dict:
-    """``bankc.runtime.MMPC(bank).step`` on the same inputs: u, status, controller, iterations."""
+def host_reference(bank, x, x_ref, thrust=None, no_thrust=None, *, precision: str | None = None) -> dict:
+    """``bankc.runtime.MMPC(bank).step`` on the same inputs: u, status, controller, iterations.
+
+    ``precision``: instead the exported C step on this host (``MMPC(bank, backend="c",
+    precision=...)``, cc -O2 -ffp-contract=off): the same library as the MCU's, another
+    compiler, libm and core.
+    """
     from bankc.runtime import MMPC
 
-    ctl = MMPC(bank)
+    ctl = MMPC(bank) if precision is None else MMPC(bank, backend="c", precision=precision)
     n = len(x)
     u = np.zeros((n, 3))
     status, controller, iterations = (np.zeros(n, np.int64) for _ in range(3))
@@ -425,6 +430,11 @@ def _report(bank_path, target, out, cmp, fp, steps, det) -> dict:
     print(f"  vs Python runtime: max |du| {cmp['max_du']:.3g} N m (tolerance {cmp['tolerance']:g}: "
           f"{verdict}); status equal {cmp['status_equal']}/{cmp['steps']}, controller "
           f"{cmp['controller_equal']}, iterations {cmp['iterations_equal']}")
+    if "host_c" in cmp:
+        h = cmp["host_c"]
+        print(f"  vs the same library on this host (cc): max |du| {h['max_du']:.3g} N m, "
+              f"status equal {h['status_equal']}/{h['steps']}, controller {h['controller_equal']}, "
+              f"iterations {h['iterations_equal']}")
     if fp["soft_double"]:
         print(f"  soft-float double routines linked: {', '.join(fp['soft_double'])}")
     if det is not None:
@@ -514,6 +524,10 @@ def main(argv=None) -> int:
                 ti = None if thrust is None else np.asarray(thrust, dtype=_REAL[precision]).astype(float)
                 refs[precision] = host_reference(bank, xi, ri, ti, no_thrust)
             cmp = compare(out, refs[precision], precision)
+            key = f"host C {precision}"   # the same library built for this host
+            if key not in refs:
+                refs[key] = host_reference(bank, xi, ri, ti, no_thrust, precision=precision)
+            cmp["host_c"] = compare(out, refs[key], precision)
             ok &= cmp["steps_over"] == 0
             rows.append(_report(args.bank, target, out, cmp, fp, steps, det))
             rows[-1]["trace"] = args.trace
