@@ -161,3 +161,20 @@ def test_trace_files_round_trip_their_layout(tmp_path):
     assert rec["thrust"].tolist() == [1.5, 2.5] and np.array_equal(rec["x_ref"], -x)
     with pytest.raises(ValueError, match=r"x and x_ref must be \(n, 6\)"):
         qemu.write_trace(tmp_path / "bad.bin", "double", x[:, :5], x)
+
+
+@needs_qemu
+@pytest.mark.slow
+def test_the_execution_log_profile_accounts_for_the_timer_s_counts(builds, trace):
+    from benchmarks.mcu.profile import profile_build
+
+    build = builds["m7"]
+    x, x_ref, thrust, no_thrust = (v[:10] for v in trace)
+    counted = qemu.run_build(build, x, x_ref, thrust, no_thrust=no_thrust)["instructions"].sum()
+    prof = profile_build(build, x, x_ref, thrust, no_thrust=no_thrust)
+    library = sum(prof["library"].values())
+    libc = sum(v for k, v in prof["functions"].items() if k in ("memcpy", "memset", "fmod", "__ieee754_fmod",
+                                                               "hypot", "__ieee754_hypot", "sqrt", "pow"))
+    # the steps run the library's functions and a few libc ones (the harness also calls memcpy)
+    assert library < counted <= library + libc
+    assert "tuned_step_thrust" in prof["library"] and "mcu_stack_used" not in prof["library"]

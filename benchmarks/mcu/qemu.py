@@ -467,6 +467,8 @@ def main(argv=None) -> int:
     ap.add_argument("--ram-kib", type=int,
                     help="use only this much of the board's RAM (a smaller part's, contiguous)")
     ap.add_argument("--stack-kib", type=int, help="stack size (default 64 KiB)")
+    ap.add_argument("--profile", type=int, default=0, metavar="STEPS",
+                    help="also profile the first STEPS steps: instructions by library function")
     ap.add_argument("--keep", help="keep the exports and builds in this folder")
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per QEMU run")
     args = ap.parse_args(argv)
@@ -530,6 +532,19 @@ def main(argv=None) -> int:
             cmp["host_c"] = compare(out, refs[key], precision)
             ok &= cmp["steps_over"] == 0
             rows.append(_report(args.bank, target, out, cmp, fp, steps, det))
+            if args.profile:
+                from benchmarks.mcu.profile import profile_build
+
+                k = min(args.profile, steps)
+                prof = profile_build(build, x[:k], x_ref[:k], None if thrust is None else thrust[:k],
+                                     no_thrust=None if no_thrust is None else no_thrust[:k])
+                lib = sorted(prof["library"].items(), key=lambda kv: -kv[1])
+                total = sum(prof["library"].values())
+                print(f"  profile of steps 0-{k - 1}: {total:,d} library instructions "
+                      f"({total / k:,.0f} per step); top functions:")
+                for name, count in lib[:12]:
+                    print(f"    {name:40s} {count:12,d}  {100 * count / total:5.1f} %")
+                rows[-1]["profile"] = dict(steps=k, library=prof["library"])
             rows[-1]["trace"] = args.trace
     print(json.dumps(dict(benchmark="mcu_qemu", rows=rows)))
     return 0 if ok else 1
