@@ -2,13 +2,14 @@
 Cortex-M7 (double) and Cortex-M4F (single) boards gives the Python runtime's torques, its
 instruction counts are exact and the same on every run, the footprint adds up, and a
 library that cannot get its memory is reported as such (init's -2, or the fault of a store
-through NULL). No timing thresholds: instruction
+through NULL), and a library of the same ABI that allocates nothing plugs in unchanged. No timing thresholds: instruction
 counts are deterministic, wall times are not looked at. The QEMU tests are skipped, with the
 reason, without arm-none-eabi-gcc or qemu-system-arm."""
 
 from __future__ import annotations
 
 import shutil
+import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -178,3 +179,85 @@ def test_the_execution_log_profile_accounts_for_the_timer_s_counts(builds, trace
     # the steps run the library's functions and a few libc ones (the harness also calls memcpy)
     assert library < counted <= library + libc
     assert "tuned_step_thrust" in prof["library"] and "mcu_stack_used" not in prof["library"]
+
+
+_FAKE_H = """/* a library of the exported ABI that allocates nothing: u = -K (x - x_ref) */
+#ifndef FAKE_H
+#define FAKE_H
+#define FAKE_SINGLE {single}
+typedef {real} fake_real;
+typedef struct {{ fake_real scale; }} fake_settings;
+typedef struct {{ fake_real scale; long k; }} fake_workspace;
+typedef struct {{ fake_real u[3]; int controller, switching, status, iterations; }} fake_result;
+void fake_default_settings(fake_settings *s);
+int fake_init(fake_workspace *ws, const fake_settings *s);
+void fake_step(fake_workspace *ws, const fake_real x[6], const fake_real x_ref[6], fake_result *r);
+void fake_step_thrust(fake_workspace *ws, const fake_real x[6], const fake_real x_ref[6],
+                      fake_real thrust, fake_result *r);
+extern const fake_real fake_K[3][6];
+int fake_iterations(long k);
+#endif
+"""
+_FAKE_C = """#include "fake.h"
+void fake_default_settings(fake_settings *s) { s->scale = 1; }
+int fake_init(fake_workspace *ws, const fake_settings *s) { ws->scale = s->scale; ws->k = 0; return 0; }
+void fake_step_thrust(fake_workspace *ws, const fake_real x[6], const fake_real x_ref[6],
+                      fake_real thrust, fake_result *r)
+{
+    int i, j;
+    for (i = 0; i < 3; i++) {
+        fake_real acc = 0;
+        for (j = 0; j < 6; j++) acc += fake_K[i][j] * (x[j] - x_ref[j]);
+        r->u[i] = -acc * thrust * ws->scale;
+    }
+    r->controller = 0;
+    r->switching = 0;
+    r->status = 0;
+    r->iterations = fake_iterations(ws->k++);
+}
+void fake_step(fake_workspace *ws, const fake_real x[6], const fake_real x_ref[6], fake_result *r)
+{
+    fake_step_thrust(ws, x, x_ref, 1, r);
+}
+"""
+_FAKE_DATA = """#include "fake.h"
+const fake_real fake_K[3][6] = {{1, 0, 0, 0.25, 0, 0}, {0, 2, 0, 0, 0.5, 0}, {0, 0, 3, 0, 0, 0.75}};
+"""
+_FAKE_DAQP = """#include "fake.h"
+int fake_iterations(long k) { return (int)(k % 7); }
+"""
+
+
+@needs_qemu
+@pytest.mark.slow
+@pytest.mark.parametrize("target", ["m7", "m4"])
+def test_a_library_without_malloc_plugs_in_and_reports_no_heap(tmp_path, target):
+    single = toolchain.TARGETS[target].precision == "single"
+    lib = tmp_path / "fake"
+    lib.mkdir()
+    (lib / "fake.h").write_text(_FAKE_H.format(single=int(single), real="float" if single else "double"))
+    for name, text in (("fake.c", _FAKE_C), ("fake_data.c", _FAKE_DATA), ("fake_daqp.c", _FAKE_DAQP)):
+        (lib / name).write_text(text)
+    build = toolchain.build_harness(lib, "fake", target, tmp_path / "build")
+    rng = np.random.default_rng(0)
+    x, x_ref = rng.normal(size=(40, 6)), rng.normal(size=(40, 6))
+    thrust, no_thrust = rng.uniform(1, 10, 40), np.arange(40) % 4 == 0
+    out = qemu.run_build(build, x, x_ref, thrust, no_thrust=no_thrust)
+    real = np.float32 if single else np.float64
+    xs, rs, ts = (np.asarray(v, real) for v in (x, x_ref, thrust))
+    K = np.array([[1, 0, 0, 0.25, 0, 0], [0, 2, 0, 0, 0.5, 0], [0, 0, 3, 0, 0, 0.75]], real)
+    for k in range(40):                                        # the C loop's order, no FMA
+        t = real(1) if no_thrust[k] else ts[k]
+        for i in range(3):
+            acc = real(0)
+            for j in range(6):
+                acc = real(acc + K[i, j] * real(xs[k, j] - rs[k, j]))
+            assert out["u"][k, i] == real(real(-acc) * t), (k, i)
+    assert out["iterations"].tolist() == [k % 7 for k in range(40)]
+    s = out["summary"]
+    assert s["heap_used"] == 0 and s["init_status"] == 0
+    nm = toolchain.find_tools()["nm"]
+    symbols = subprocess.run([nm, str(build.elf)], capture_output=True, text=True, check=True).stdout.split()
+    assert "malloc" not in symbols and "_malloc_r" not in symbols and "_sbrk" not in symbols
+    fp = toolchain.footprint(build)
+    assert fp["by_role"]["workspace"]["bss"] == s["workspace_bytes"]
