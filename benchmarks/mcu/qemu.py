@@ -276,9 +276,17 @@ def calibrate(target: str, *, dwt: bool = False, timeout_s: float = 120.0) -> di
     dict
         ``ticks``: name -> ticks as calibrate.c writes them; ``ticks_per_instruction``
         (timer 0, from the two longest loops); ``instructions``: N -> timer ticks converted
-        and rounded; ``overhead``: those minus 2 N + 1 (the bracket's own instructions, the
-        same for every N when counting is exact); ``exit_code``, ``stderr`` (``dwt``: QEMU's
-        DWT answer).
+        and rounded (the longest loop, 200 M instructions, is past timer 0's wrap and
+        unwrapped with the coarse counter); ``overhead``: those minus 2 N + 1 (the bracket's
+        own instructions, the same for every N when counting is exact);
+        ``coarse_per_tick``: the dual timer's ticks per timer-0 tick (1/256);
+        ``bracket_instructions``; ``exit_code``, ``stderr``. With ``dwt``, ``ticks`` also
+        holds ``loop_N_dwt``, DWT_CYCCNT's count (0: QEMU does not emulate it).
+
+    Raises
+    ------
+    HarnessError
+        The program faulted or wrote nothing.
     """
     tgt = TARGETS[target]
     with tempfile.TemporaryDirectory(prefix="bankc-mcu-cal-") as tmp:
@@ -286,6 +294,8 @@ def calibrate(target: str, *, dwt: bool = False, timeout_s: float = 120.0) -> di
         args = ["calibrate", "cal.txt"] + (["dwt"] if dwt else [])
         res, _ = _qemu(tgt.machine, elf, args, tmp, timeout_s)
         text = (Path(tmp) / "cal.txt").read_text() if (Path(tmp) / "cal.txt").is_file() else ""
+    if res.returncode != 0 or not text:
+        raise HarnessError(f"calibrate on {tgt.machine} exited {res.returncode}: {_stderr(res.stderr)}")
     ticks = {name: int(v) for name, v in (ln.split() for ln in text.splitlines())}
     loops = sorted(int(k.split("_")[1]) for k in ticks if k.endswith("_timer") and k.startswith("loop_"))
     a, b = loops[-2], loops[-1]
