@@ -14,7 +14,7 @@
  *                   u64 ticks
  *           trailer "BKCS" and the u32 fields of write_summary()
  * Exit code: 0 done, 2 bad command line or input, 3 init failed (the summary is written),
- * 4 output not written, 70 a fault (startup.c).
+ * 4 output not written, 70 a fault, 71 an unexpected interrupt (startup.c).
  */
 #include <stdint.h>
 #include <string.h>
