@@ -1,4 +1,4 @@
-"""The worked example of the README runs top to bottom (issue 15): build, review, simulate, fly."""
+"""The worked example of the README runs top to bottom: build, review, simulate, fly."""
 
 from __future__ import annotations
 

@@ -103,11 +103,10 @@ def test_prefix_is_checked_before_anything_is_written(tmp_path):
     assert not (tmp_path / "c").exists()
 
 
-def test_readme_section_example_is_the_one_the_suite_runs():
-    """The README's "Flight code in C" example is the example program that
+def test_docs_example_is_the_one_the_suite_runs():
+    """The example of docs/c-export.md ("Flight code in C") is the example program that
     tests/test_export_c.py compiles and runs."""
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
-    assert "## Flight code in C" in text
-    section = text.split("## Flight code in C", 1)[1].split("\n## ", 1)[0]
-    block = re.search(r"```c\n(.*?)```", section, re.S).group(1)
-    assert block == example("tuned")
+    text = (ROOT / "docs" / "c-export.md").read_text(encoding="utf-8")
+    assert text.startswith("# Flight code in C\n")
+    blocks = re.findall(r"```c\n(.*?)```", text, re.S)
+    assert len(blocks) == 1 and blocks[0] == example("tuned")

@@ -1,7 +1,8 @@
-"""The README says what the code does (issue 15): every console command it shows runs, its test
-command is the one CI runs, its closed-loop section is what ``examples/results.py --snippet``
-prints from the committed numbers (and its summary quotes that section), and its Python blocks
-run as written.
+"""The README and the pages of docs/ say what the code does: every console command they show
+runs, the README's test command is the one CI runs, the closed-loop section of
+docs/results-summary.md is what ``examples/results.py --snippet`` prints from the committed numbers
+(and the README's summary quotes it), their Python blocks run as written, and their measured figures
+are the benchmark and campaign outputs.
 
 Console commands run in a scratch folder holding links to the repository's ``banks/`` and
 ``examples/``, through ``python -m bankc`` (the same CLI as the ``bankc`` script).
@@ -21,13 +22,17 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 TEXT = (ROOT / "README.md").read_text(encoding="utf-8")
+#: The README and every page of docs/, in order: the console and Python blocks may stand on any.
+PAGES = {p.relative_to(ROOT).as_posix(): p.read_text(encoding="utf-8")
+         for p in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]}
+RESULTS_SUMMARY = (ROOT / "docs" / "results-summary.md").read_text(encoding="utf-8")
 SNIPPET_START = "<!-- the section below is printed by"
 SNIPPET_END = "<!-- end of results.py --snippet -->"
 
 
 def blocks(lang: str) -> list[str]:
-    """The fenced blocks of one language, in order."""
-    return re.findall(rf"^```{lang}\n(.*?)^```", TEXT, re.S | re.M)
+    """The fenced blocks of one language on every page, in order."""
+    return [b for text in PAGES.values() for b in re.findall(rf"^```{lang}\n(.*?)^```", text, re.S | re.M)]
 
 
 def console_blocks() -> list[list[str]]:
@@ -133,14 +138,25 @@ def _snippet_now(tmp_path) -> str:
     return r.stdout.strip()
 
 
+def _relative_to_docs(markdown: str) -> str:
+    """The snippet's links (written from the repository root) as seen from docs/: `docs/X` is `X`,
+    any other relative path `../path`."""
+    def move(m):
+        target = m.group(1)
+        if target.startswith(("http:", "https:", "#")):
+            return m.group(0)
+        return "](" + (target[len("docs/"):] if target.startswith("docs/") else "../" + target) + ")"
+    return re.sub(r"\]\(([^)\s]+)\)", move, markdown)
+
+
 def test_closed_loop_section_is_the_generated_one(tmp_path):
-    section = TEXT.split(SNIPPET_START, 1)[1].split("-->", 1)[1].split(SNIPPET_END, 1)[0]
-    assert section.strip() == _snippet_now(tmp_path)
+    section = RESULTS_SUMMARY.split(SNIPPET_START, 1)[1].split("-->", 1)[1].split(SNIPPET_END, 1)[0]
+    assert section.strip() == _relative_to_docs(_snippet_now(tmp_path))
 
 
 def test_the_summary_quotes_the_measured_numbers(tmp_path):
     """Every number of the summary's closed-loop bullet appears in the generated section."""
-    summary = TEXT.split("What to expect, in short", 1)[1].split("\n## ", 1)[0]
+    summary = TEXT.split("\n## What to expect\n", 1)[1].split("\n## ", 1)[0]
     bullet = next(b for b in summary.split("\n* ") if "banks/flight.h5" in b and "scenario 1" in b)
     snippet = _snippet_now(tmp_path)
     numbers = re.findall(r"(?<![\w.])\d+(?:\.\d+)?(?= ?(?:deg|m\b|%|x\b| vs))", bullet)
@@ -150,7 +166,7 @@ def test_the_summary_quotes_the_measured_numbers(tmp_path):
 
 
 def test_the_flight_loop_runs_as_written(tmp_path, monkeypatch):
-    """The README's flight loop, with stand-ins for the estimator, the position controller and
+    """The README's flight loop (its quick start), with stand-ins for the estimator, the position controller and
     the motors: every torque finite and inside the rotor polytope at the commanded thrust."""
     from bankc.runtime import load_bank
 
@@ -194,11 +210,11 @@ def test_the_flight_loop_runs_as_written(tmp_path, monkeypatch):
 
 
 def test_the_gap_example_prints_what_it_says():
-    """The nu-gap of 1/s^2 and 1/s: the README's 1/sqrt(2) at 1 rad/s, against the pointwise
+    """The nu-gap of 1/s^2 and 1/s: docs/python-api.md's 1/sqrt(2) at 1 rad/s, against the pointwise
     chordal distance on a frequency grid (both plants' winding numbers agree, so the nu-gap is
     its supremum)."""
     ns = {}
-    exec(compile(python_block("import control"), "README gap example", "exec"), ns)
+    exec(compile(python_block("import control"), "docs/python-api.md gap example", "exec"), ns)
     w = np.logspace(-3, 3, 20001)
     s = 1j * w
     p1, p2 = 1 / s**2, 1 / s
@@ -212,11 +228,11 @@ def test_the_gap_example_prints_what_it_says():
 
 @pytest.mark.slow
 def test_the_python_api_block_runs(tmp_path, monkeypatch):
-    """The Python API block as written (two SDP-free-of-caps builds), in a scratch folder."""
+    """The Python API block of docs/python-api.md as written (two SDP-free-of-caps builds), in a scratch folder."""
     (tmp_path / "examples").symlink_to(ROOT / "examples", target_is_directory=True)
     monkeypatch.chdir(tmp_path)
     ns = {}
-    exec(compile(python_block("import bankc\n"), "README Python API", "exec"), ns)
+    exec(compile(python_block("import bankc\n"), "docs/python-api.md Python API", "exec"), ns)
     assert ns["path"].is_file() and (tmp_path / "robust.h5").is_file()
     assert ns["gaps"].matrix.shape == (100, 100)
     assert len(ns["red"].representatives) == 19
@@ -228,15 +244,14 @@ def test_the_python_api_block_runs(tmp_path, monkeypatch):
 RESULTS = ROOT / "benchmarks" / "results"
 
 
-def _section(head: str) -> str:
-    a = TEXT.index(f"\n{head}\n")
-    return TEXT[a:TEXT.index("\n## ", a + len(head) + 2)]
+def _page(name: str) -> str:
+    return PAGES[f"docs/{name}"]
 
 
-def test_every_output_block_of_measured_results_is_a_results_file_s():
-    """The code blocks and tables under "Measured results" are pasted benchmark outputs: each
+def test_every_output_block_of_the_benchmarks_page_is_a_results_file_s():
+    """The code blocks and tables of docs/benchmarks.md are pasted benchmark outputs: each
     one's lines stand, in order and contiguous, in a file of benchmarks/results/."""
-    section = _section("## Measured results")
+    section = _page("benchmarks.md")
     pieces = re.findall(r"```\n(.*?)```", section, flags=re.S)
     pieces += ["\n".join(t) for t in _tables(section)]
     outputs = {p.name: p.read_text(encoding="utf-8") for p in RESULTS.glob("*.txt")}
@@ -245,7 +260,7 @@ def test_every_output_block_of_measured_results_is_a_results_file_s():
         lines = [ln.rstrip() for ln in piece.strip("\n").splitlines()]
         found = [name for name, text in outputs.items()
                  if "\n".join(lines) in "\n".join(ln.rstrip() for ln in text.splitlines())]
-        assert found, f"README block not in benchmarks/results: {lines[0]!r}"
+        assert found, f"docs/benchmarks.md block not in benchmarks/results: {lines[0]!r}"
 
 
 def _tables(section: str) -> list[list[str]]:
@@ -266,7 +281,7 @@ STATED_BOUNDS = {"1e-9", "2", "500"}
 def test_every_count_of_the_reliability_table_is_in_its_campaign_output():
     """Each campaign row's 'tried' and 'handled' figures appear in the output file of the
     campaign its command runs (benchmarks/results/reliability-NAME.txt), so none is typed."""
-    rows = [r for t in _tables(_section("## Reliability")) for r in t if "tests.stress." in r]
+    rows = [r for t in _tables(_page("reliability.md")) for r in t if "tests.stress." in r]
     assert len(rows) >= 10
     for row in rows:
         cells = [c.strip() for c in row.strip("|").split("|")]
@@ -275,4 +290,4 @@ def test_every_count_of_the_reliability_table_is_in_its_campaign_output():
         text = re.sub(r"e-0(\d)", r"e-\1", path.read_text(encoding="utf-8").replace(",", ""))  # 2.03e-09
         numbers = re.findall(r"\d[\d,]*(?:\.\d+)?(?:e-?\d+)?", " ".join(cells[2:4]))
         missing = [n for n in numbers if n.replace(",", "") not in text and n not in STATED_BOUNDS]
-        assert not missing, f"{path.name}: README states {missing} which the output does not hold"
+        assert not missing, f"{path.name}: docs/reliability.md states {missing} which the output does not hold"

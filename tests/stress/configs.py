@@ -5,7 +5,7 @@ Invalid configs are one mutation of a valid example (``examples/paper.toml`` or
 indefinite or non-symmetric matrix, a singular or empty pitch envelope, a wrong type, an
 unknown key, a missing required key. Each must end ``bankc build`` with exit code 2, a
 message naming the mutated field by its dotted path, and an empty output folder. Valid
-configs are drawn inside the documented ranges (README "Config reference") and must pass
+configs are drawn inside the documented ranges (docs/config.md) and must pass
 validation. The strategies are shared with ``tests/test_reliability_config.py``.
 
     python -m tests.stress.configs --invalid 10000 --valid 5000 --subprocess 20
@@ -468,7 +468,7 @@ def _angle_range(draw, lo, hi, open_):
 
 @st.composite
 def valid_configs(draw):
-    """Strategy: a config dict inside every documented range (README "Config reference")."""
+    """Strategy: a config dict inside every documented range (docs/config.md)."""
     mass = draw(_log_uniform(1e-3, 1e3))
     k_thrust = draw(_log_uniform(1e-9, 1e-2))
     hover = math.sqrt(mass * 9.81 / (4.0 * k_thrust))
@@ -523,7 +523,7 @@ def valid_configs(draw):
         if draw(st.booleans()):
             d[sec] = {k: draw(s) for k, s in fields.items() if draw(st.booleans())}
     if d.get("mpc", {}).get("P") == "dare" and "Q" in d["mpc"]:
-        d["mpc"]["Q"] = draw(_psd(6, True))  # the DARE needs every angle weighted (README)
+        d["mpc"]["Q"] = draw(_psd(6, True))  # the DARE needs every angle weighted (docs/config.md)
     return d
 
 
