@@ -1,0 +1,123 @@
+"""The README is a front page and the pages of docs/ hold together: the README fits a first read,
+every relative link of the README and of docs/*.md leads to a file that exists (and, with an
+anchor, to a heading of that page), and no page tells the history of how the project was made."""
+
+from __future__ import annotations
+
+import re
+import unicodedata
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+
+#: Longest front page, in lines.
+README_MAX_LINES = 200
+
+#: Generated pages whose generator still writes project history, with the generator to fix.
+HISTORY_IN_GENERATOR = {
+    "docs/study.md": "examples/study.py",
+    "docs/results-summary.md": "examples/results_page.py (readme_snippet)",
+}
+
+#: Words that tell how the project was made rather than what it does.
+HISTORY = [
+    re.compile(r"\bsessions?\b", re.I),
+    re.compile(r"\bissues?\s*#?\d+", re.I),
+    re.compile(r"\bissue's\b", re.I),
+    re.compile(r"\b(?:development|review|work)\s+rounds?\b", re.I),
+    re.compile(r"\brounds?\s+\d+\b", re.I),
+]
+
+LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)\)")
+FENCE = re.compile(r"^```.*?^```", re.S | re.M)
+
+
+def _name(path: Path) -> str:
+    return path.relative_to(ROOT).as_posix()
+
+
+def _prose(text: str) -> str:
+    """The page without its fenced blocks and inline code (links inside code are not links)."""
+    return re.sub(r"`[^`\n]*`", "", FENCE.sub("", text))
+
+
+def github_anchor(heading: str) -> str:
+    """The anchor GitHub gives a heading: lower case, markup and punctuation dropped, spaces to
+    hyphens."""
+    text = re.sub(r"\[([^\]]*)\]\([^)]*\)", r"\1", heading)  # a link keeps its text
+    text = unicodedata.normalize("NFKC", text).strip().lower()
+    text = "".join(c for c in text if c.isalnum() or c in " -_")
+    return text.replace(" ", "-")
+
+
+def anchors(path: Path) -> set[str]:
+    """Every heading anchor of a Markdown page (GitHub numbers repeated ones -1, -2, ...)."""
+    seen: dict[str, int] = {}
+    out = set()
+    for line in FENCE.sub("", path.read_text(encoding="utf-8")).splitlines():
+        m = re.match(r"#{1,6}\s+(.*?)\s*#*\s*$", line)
+        if not m:
+            continue
+        a = github_anchor(m.group(1))
+        n = seen.get(a, 0)
+        seen[a] = n + 1
+        out.add(a if n == 0 else f"{a}-{n}")
+    return out
+
+
+def test_github_anchor_follows_github():
+    assert github_anchor("Set-up: the two commands") == "set-up-the-two-commands"
+    assert github_anchor("The paper's weights, read literally") == "the-papers-weights-read-literally"
+    assert github_anchor("`bankc keygen`, `sign`, `verify`") == "bankc-keygen-sign-verify"
+
+
+def test_the_readme_is_a_front_page():
+    lines = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
+    assert len(lines) <= README_MAX_LINES, f"README.md has {len(lines)} lines (at most {README_MAX_LINES})"
+    text = "\n".join(lines)
+    assert "## Contents" in text and "docs/index.md" in text
+
+
+def test_the_index_lists_every_page():
+    index = (ROOT / "docs" / "index.md").read_text(encoding="utf-8")
+    linked = {Path(t).name for t in LINK.findall(index)}
+    pages = {p.name for p in (ROOT / "docs").glob("*.md")} - {"index.md"}
+    assert pages <= linked, sorted(pages - linked)
+
+
+@pytest.mark.parametrize("page", PAGES, ids=_name)
+def test_every_relative_link_resolves(page):
+    """Each relative link names an existing file or folder; an anchor, a heading of its page."""
+    broken = []
+    for target in LINK.findall(_prose(page.read_text(encoding="utf-8"))):
+        if re.match(r"[a-z][a-z0-9+.-]*:", target):  # http:, https:, mailto:
+            continue
+        path, _, anchor = target.partition("#")
+        dest = (page.parent / path).resolve() if path else page
+        if not dest.exists():
+            broken.append(f"{target}: no such file")
+        elif anchor and dest.suffix == ".md" and anchor not in anchors(dest):
+            broken.append(f"{target}: no heading #{anchor} in {_name(dest)}")
+    assert not broken, broken
+
+
+def _history(page: Path) -> list[str]:
+    text = page.read_text(encoding="utf-8")
+    return [f"{_name(page)}:{n}: {m.group(0)!r}" for n, line in enumerate(text.splitlines(), 1)
+            for rx in HISTORY for m in rx.finditer(line)]
+
+
+@pytest.mark.parametrize("page", [p for p in PAGES if _name(p) not in HISTORY_IN_GENERATOR], ids=_name)
+def test_no_page_tells_project_history(page):
+    found = _history(page)
+    assert not found, found
+
+
+@pytest.mark.parametrize("page", [ROOT / n for n in HISTORY_IN_GENERATOR], ids=_name)
+@pytest.mark.xfail(strict=True, reason="the page's generator writes project history: fix it there")
+def test_generated_pages_tell_no_project_history(page):
+    found = _history(page)
+    assert not found, (found, f"fix {HISTORY_IN_GENERATOR[_name(page)]} and regenerate")
