@@ -1,9 +1,9 @@
 """The bare-metal harness (benchmarks/mcu): the exported library of banks/tuned.h5 on QEMU's
 Cortex-M7 (double) and Cortex-M4F (single) boards gives the Python runtime's torques, its
-instruction counts are exact and the same on every run, the footprint adds up, and a
-library that cannot get its memory is reported as such (init's -2, or the fault of a store
-through NULL), and a library of the same ABI that allocates nothing plugs in unchanged. No timing thresholds: instruction
-counts are deterministic, wall times are not looked at. The QEMU tests are skipped, with the
+instruction counts are exact and the same on every run, the footprint adds up, the library
+allocates nothing (no malloc linked, heap 0) and runs in a RAM that holds only its static
+data and stack, and another library of the same ABI plugs in unchanged. No timing
+thresholds: instruction counts are deterministic, wall times are not looked at. The QEMU tests are skipped, with the
 reason, without arm-none-eabi-gcc or qemu-system-arm."""
 
 from __future__ import annotations
@@ -21,7 +21,6 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bankc.export import export_bank  # noqa: E402
-from bankc.export.daqp_source import DaqpSourceError, daqp_source  # noqa: E402
 from bankc.runtime import load_bank  # noqa: E402
 from benchmarks.mcu import qemu, toolchain  # noqa: E402
 
@@ -44,17 +43,13 @@ def trace(bank):
 
 @pytest.fixture(scope="module")
 def builds(tmp_path_factory, bank):
-    """tuned.h5 exported in double (built for m7) and single (built for m4)."""
-    try:
-        src = daqp_source()
-    except DaqpSourceError as exc:
-        pytest.skip(f"DAQP's C sources unavailable: {exc}")
+    """tuned.h5 exported (mode "moves") in double (built for m7) and single (built for m4)."""
     root = tmp_path_factory.mktemp("mcu")
     out = {}
     for target in ("m7", "m4"):
         precision = toolchain.TARGETS[target].precision
         lib = root / precision
-        export_bank(bank, lib, precision=precision, prefix="tuned", daqp=src)
+        export_bank(bank, lib, precision=precision, prefix="tuned", mode="moves")
         out[target] = toolchain.build_harness(lib, "tuned", target, root / f"build-{target}")
     return out
 
@@ -76,22 +71,22 @@ def test_torques_equal_the_python_runtime_and_two_concurrent_runs_count_alike(bu
     assert np.array_equal(a["u"], b["u"])
     real = np.float64 if build.precision == "double" else np.float32
     ref = qemu.host_reference(bank, *(np.asarray(v, real).astype(float) for v in (x, x_ref, thrust)),
-                              no_thrust)
+                              no_thrust, mode="moves")
     cmp = qemu.compare(a, ref, build.precision)
     assert cmp["steps_over"] == 0, cmp
     assert cmp["status_equal"] == STEPS and cmp["controller_equal"] == STEPS, cmp
-    if build.precision == "double":
-        assert cmp["iterations_equal"] == STEPS, cmp
+    assert cmp["iterations_equal"] == STEPS, cmp
     # the same library compiled for this host (cc, glibc): the MCU's build runs it alike (measured:
     # bit for bit on 3,000 steps of both precisions), so a deviation from the Python runtime is the
     # library's precision, not the cross toolchain's
     host = qemu.compare(a, qemu.host_reference(bank, *(np.asarray(v, real).astype(float) for v in (x, x_ref, thrust)),
-                                               no_thrust, precision=build.precision), build.precision)
+                                               no_thrust, precision=build.precision, mode="moves"),
+                        build.precision)
     assert host["max_du"] <= (1e-12 if build.precision == "double" else 1e-6), host
     assert host["status_equal"] == host["controller_equal"] == host["iterations_equal"] == STEPS, host
     s = a["summary"]
     assert s["init_status"] == 0 and s["steps"] == STEPS
-    assert s["heap_used"] > 0          # today's library mallocs DAQP's workspaces in init
+    assert s["heap_used"] == 0         # nothing allocated, ever
     assert 0 < s["stack_used"] < s["stack_size"]
     assert (a["instructions"] > 0).all()
 
@@ -123,27 +118,28 @@ def test_the_footprint_attributes_every_byte_and_the_workspace(builds):
     roles = fp["by_role"]
     assert fp["flash"] == fp["size"]["text"] + fp["size"]["data"]
     assert fp["ram"] == fp["size"]["data"] + fp["size"]["bss"]
-    assert roles["bank data"]["rodata"] > 0 and roles["DAQP"]["text"] > 0 and roles["step"]["text"] > 0
+    assert roles["bank data"]["rodata"] > 0 and roles["step"]["text"] > 0
     assert roles["workspace"]["bss"] >= 8   # the harness's static tuned_workspace
+    symbols = subprocess.run([toolchain.find_tools()["nm"], str(builds["m7"].elf)], capture_output=True,
+                             text=True, check=True).stdout.split()
+    assert "malloc" not in symbols and "_malloc_r" not in symbols and "calloc" not in symbols
     assert fp["soft_double"] == []          # the M7 has a double FPU: no soft-float routine
 
 
 @needs_qemu
 @pytest.mark.slow
-@pytest.mark.parametrize("heap, message", [
-    # the library's own first calloc fails: init says so
-    (0, r"exited 3: the library's init failed \(PREFIX_init returned -2"),
-    # a DAQP malloc inside init fails (unchecked): its store through NULL hits the read-only flash
-    (16 * 1024, r"exited 70: a fault .* in \w+.*\n.*mmfar=0000.*\n.*the heap ran out before the fault"),
-])
-def test_a_heap_too_small_for_init_is_reported(builds, trace, tmp_path, heap, message):
+def test_it_runs_in_a_ram_of_its_static_data_and_stack_only(builds, trace, tmp_path):
+    """No heap at all (the stack takes every byte after .data and .bss): init and the steps run,
+    and the torques are those of the full-RAM build."""
     build = builds["m7"]
     fp = toolchain.footprint(build)
     small = toolchain.build_harness(build.lib_dir, "tuned", "m7", tmp_path,
-                                    stack_size=4 * 1024 * 1024 - fp["ram"] - heap)
-    x, x_ref, thrust, no_thrust = trace
-    with pytest.raises(qemu.HarnessError, match=message):
-        qemu.run_build(small, x[:5], x_ref[:5], thrust[:5], no_thrust=no_thrust[:5])
+                                    stack_size=4 * 1024 * 1024 - fp["ram"])
+    x, x_ref, thrust, no_thrust = (v[:20] for v in trace)
+    a = qemu.run_build(small, x, x_ref, thrust, no_thrust=no_thrust)
+    b = qemu.run_build(build, x, x_ref, thrust, no_thrust=no_thrust)
+    assert a["summary"]["init_status"] == 0 and a["summary"]["heap_used"] == 0
+    assert np.array_equal(a["u"], b["u"])
 
 
 def test_a_missing_toolchain_is_named_with_its_packages(monkeypatch):
@@ -174,7 +170,7 @@ def test_the_execution_log_profile_accounts_for_the_timer_s_counts(builds, trace
     counted = qemu.run_build(build, x, x_ref, thrust, no_thrust=no_thrust)["instructions"].sum()
     prof = profile_build(build, x, x_ref, thrust, no_thrust=no_thrust)
     library = sum(prof["library"].values())
-    libc = sum(v for k, v in prof["functions"].items() if k in ("memcpy", "memset", "fmod", "__ieee754_fmod",
+    libc = sum(v for k, v in prof["functions"].items() if k in ("memcpy", "memset", "memmove", "fmod", "__ieee754_fmod",
                                                                "hypot", "__ieee754_hypot", "sqrt", "pow"))
     # the steps run the library's functions and a few libc ones (the harness also calls memcpy)
     assert library < counted <= library + libc
@@ -223,7 +219,7 @@ void fake_step(fake_workspace *ws, const fake_real x[6], const fake_real x_ref[6
 _FAKE_DATA = """#include "fake.h"
 const fake_real fake_K[3][6] = {{1, 0, 0, 0.25, 0, 0}, {0, 2, 0, 0, 0.5, 0}, {0, 0, 3, 0, 0, 0.75}};
 """
-_FAKE_DAQP = """#include "fake.h"
+_FAKE_ITER = """#include "fake.h"
 int fake_iterations(long k) { return (int)(k % 7); }
 """
 
@@ -236,7 +232,8 @@ def test_a_library_without_malloc_plugs_in_and_reports_no_heap(tmp_path, target)
     lib = tmp_path / "fake"
     lib.mkdir()
     (lib / "fake.h").write_text(_FAKE_H.format(single=int(single), real="float" if single else "double"))
-    for name, text in (("fake.c", _FAKE_C), ("fake_data.c", _FAKE_DATA), ("fake_daqp.c", _FAKE_DAQP)):
+    (lib / "fake_data.c").write_text(_FAKE_DATA + _FAKE_ITER)
+    for name, text in (("fake.c", _FAKE_C),):
         (lib / name).write_text(text)
     build = toolchain.build_harness(lib, "fake", target, tmp_path / "build")
     rng = np.random.default_rng(0)

@@ -71,7 +71,7 @@ def _expectations(command: str, d: Path) -> list[str]:
             problems.append(f"{out.name} was not written")
         elif out.is_dir():
             prefix = args[args.index("--prefix") + 1]
-            for f in (f"{prefix}.h", f"{prefix}.c", f"{prefix}_data.c", f"{prefix}_daqp.c", "example.c", "Makefile"):
+            for f in (f"{prefix}.h", f"{prefix}.c", f"{prefix}_data.c", "example.c", "Makefile"):
                 if not (out / f).is_file():
                     problems.append(f"{out.name}/{f} missing")
     if "--plot" in args and not list((d / args[args.index("--plot") + 1]).glob("*.png")):

@@ -43,8 +43,11 @@ into a false EXIT_INFEASIBLE.)
 active set (a saturated torque stays saturated). Before the method runs, the active set
 of this QP's last solve is checked: with C_A its normals and b_A their bounds, the
 multipliers lambda = -(C_A C_A')^-1 b_A and the point z = -C_A' lambda satisfy the KKT
-conditions of the LDP when every lambda >= 0 and no row is violated by more than
-``primal_tol``; then z is the optimum and no iteration runs. Otherwise the method starts
+conditions of the LDP when every lambda >= 0, the active rows hold to ``primal_tol`` times
+(1 + |b_A|) (relative: in single precision a full active set misses bounds of ~20 by ~1e-4)
+and no other row is violated by more than ``primal_tol``; then z is the optimum and no
+iteration runs. (The C library keeps the factorization of the last two controllers' active
+sets, so a steady step does not refactorize.) Otherwise the method starts
 from z = 0 as above, so a step's result and worst case never depend on that guess being
 right. A failed solve forgets its active set.
 
@@ -212,14 +215,15 @@ class ActiveSetQP:
         np.subtract(lower, base, out=b_lo)
         b_up *= scale
         b_lo *= scale
-        z = self._last_optimum(b_up, b_lo, tol, zero)
-        if z is not None:
-            return U_free + self.Rinv @ z, EXIT_OPTIMAL, 0
+        state, k, it = self._warm_start(b_up, b_lo, tol, zero)
         z, w, v, v_lo = self._z, self._w, self._v, self._v_lo
+        if state == "optimal":
+            return U_free + self.Rinv @ z, EXIT_OPTIMAL, it
         act, sides, C_A, G, lam = self._act, self._sides, self._C_A, self._G, self._lam
-        z.fill(0.0)
-        w.fill(0.0)  # c_i' z of every row
-        k = it = 0  # active rows act[:k] (signed unit normals C_A[:k]), in the order they joined
+        if state == "cold":
+            z.fill(0.0)
+            w.fill(0.0)  # c_i' z of every row
+            k = 0  # active rows act[:k] (signed unit normals C_A[:k]), in the order they joined
         pending = False
         while True:
             if not pending:
@@ -307,32 +311,67 @@ class ActiveSetQP:
         self.n_last = k
         return U, EXIT_OPTIMAL, it
 
-    def _last_optimum(self, b_up, b_lo, tol: float, zero: float):
-        """z of the last active set when it is the optimum (module docstring), else None."""
+    def _warm_start(self, b_up, b_lo, tol: float, zero: float):
+        """The last active set as the start (module docstring, "checked first").
+
+        Returns (state, k, drops): state "optimal" (z in self._z is the optimum), "warm" (z,
+        w, the active set's k rows, their multipliers and G are a dual-feasible start) or
+        "cold" (start from z = 0); drops: active rows dropped for a negative multiplier.
+        """
         k = self.n_last
         if not k:
-            return None
+            return "cold", 0, 0
         self.forget()
-        # C_A[:k] holds their normals and Q[:, :k] R[:k, :k] their QR factorization C_A' = Q R
-        a, sides, CA = self._act[:k], self._sides[:k], self._C_A[:k]
-        b_A = np.where(sides > 0, b_up[a], -b_lo[a])
-        Rq = self._Rq[:k, :k]
-        try:
-            y = np.linalg.solve(Rq.T, b_A)
-            lam = np.linalg.solve(Rq, y)  # -lambda = (C_A C_A')^-1 b_A
-        except np.linalg.LinAlgError:
-            return None
-        if not np.all(lam <= zero):  # every lambda >= 0; also False for NaN
-            return None
-        z = self._Q[:, :k] @ y  # z = -C_A' lambda
-        if not np.max(np.abs(CA @ z - b_A)) <= tol:  # the active rows hold with equality
-            return None
+        # _act, _sides, C_A[:k] hold the rows and Q[:, :k] R[:k, :k] their QR, C_A' = Q R
+        act, sides, C_A = self._act, self._sides, self._C_A
+        Q, Rq = self._Q[:, :k], self._Rq[:k, :k]
+        drops = 0
+        while True:
+            if not np.all(np.abs(np.diagonal(Rq)) > zero):  # dependent rows
+                return "cold", 0, drops
+            a = act[:k]
+            b_A = np.where(sides[:k] > 0, b_up[a], -b_lo[a])
+            try:
+                y = np.linalg.solve(Rq.T, b_A)
+                lam = np.linalg.solve(Rq, y)  # -lambda = (C_A C_A')^-1 b_A
+            except np.linalg.LinAlgError:
+                return "cold", 0, drops
+            if not np.all(np.isfinite(lam)):
+                return "cold", 0, drops
+            j = int(np.argmax(lam))
+            if lam[j] <= zero:  # every lambda >= 0
+                break
+            last = k - 1  # the most negative multiplier's row leaves
+            act[j:last] = act[j + 1:k]
+            sides[j:last] = sides[j + 1:k]
+            C_A[j:last] = C_A[j + 1:k]
+            k = last
+            drops += 1
+            if not k:
+                return "cold", 0, drops
+            Q, Rq = np.linalg.qr(C_A[:k].T)
+        z = self._z
+        np.dot(Q, y, out=z)  # z = -C_A' lambda
+        CA = C_A[:k]
+        # the active rows hold with equality, to primal_tol relative to their bounds
+        if not np.all(np.abs(CA @ z - b_A) <= tol * (1.0 + np.abs(b_A))):
+            return "cold", 0, drops
         w, v = self._w, self._v_lo
         np.dot(self.unit_rows, z, out=w)
+        w[a] = np.where(sides[:k] > 0, b_up[a], b_lo[a])  # checked just above
         np.subtract(w, b_up, out=v)
         worst = float(v.max())
         np.subtract(b_lo, w, out=v)
-        if not max(worst, float(v.max())) <= tol:
-            return None
-        self.n_last = k
-        return z
+        self._lam[:k] = -lam
+        worst = max(worst, float(v.max()))
+        if worst != worst:
+            return "cold", 0, drops
+        if worst <= tol:
+            self._Q[:, :k], self._Rq[:k, :k] = Q, Rq
+            self.n_last = k
+            return "optimal", k, drops
+        try:
+            self._G[:k, :k] = np.linalg.inv(CA @ CA.T)
+        except np.linalg.LinAlgError:
+            return "cold", 0, drops
+        return "warm", k, drops

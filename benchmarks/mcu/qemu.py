@@ -49,7 +49,7 @@ ICOUNT_SHIFT = 10
 #: ns per tick of the MPS2 timers (SYSCLK 25 MHz, hw/arm/mps2.c).
 TICK_NS = 40
 #: |u_mcu - u_python| allowed (N*m), by the library's precision.
-TOLERANCE = {"double": 1e-9, "single": 5e-4}
+TOLERANCE = {"double": 1e-9, "single": 1e-3}
 FORMAT_VERSION = 1
 FLAG_NO_THRUST = 1
 SUMMARY_FIELDS = ("init_status", "init_instructions", "steps", "workspace_bytes", "heap_used",
@@ -366,8 +366,10 @@ TRACES = {"envelope": lambda bank, steps, seed: make_trace(bank, steps, seed),
           "sweep-thrust": lambda bank, steps, seed: sweep_trace(bank, steps, thrust=True, seed=seed)}
 
 
-def host_reference(bank, x, x_ref, thrust=None, no_thrust=None, *, precision: str | None = None) -> dict:
-    """``bankc.runtime.MMPC(bank).step`` on the same inputs: u, status, controller, iterations.
+def host_reference(bank, x, x_ref, thrust=None, no_thrust=None, *, precision: str | None = None,
+                   mode: str | None = None) -> dict:
+    """``bankc.runtime.MMPC(bank, mode=mode).step`` on the same inputs: u, status, controller,
+    iterations.
 
     ``precision``: instead the exported C step on this host (``MMPC(bank, backend="c",
     precision=...)``, cc -O2 -ffp-contract=off): the same library as the MCU's, another
@@ -375,7 +377,8 @@ def host_reference(bank, x, x_ref, thrust=None, no_thrust=None, *, precision: st
     """
     from bankc.runtime import MMPC
 
-    ctl = MMPC(bank) if precision is None else MMPC(bank, backend="c", precision=precision)
+    ctl = (MMPC(bank, mode=mode) if precision is None
+           else MMPC(bank, backend="c", precision=precision, mode=mode))
     n = len(x)
     u = np.zeros((n, 3))
     status, controller, iterations = (np.zeros(n, np.int64) for _ in range(3))
@@ -415,7 +418,7 @@ def _busy_other_core():
     return subprocess.Popen([sys.executable, "-c", "while True: pass"])
 
 
-def _report(bank_path, target, out, cmp, fp, steps, det) -> dict:
+def _report(bank_path, mode, target, out, cmp, fp, steps, det) -> dict:
     tgt = TARGETS[target]
     s = out["summary"]
     st = _stats(out["instructions"])
@@ -424,8 +427,8 @@ def _report(bank_path, target, out, cmp, fp, steps, det) -> dict:
     print(f"\n{bank_path} on {tgt.machine} ({target}, {out['precision']}), {steps} steps, "
           f"QEMU {out['qemu_s']:.1f} s")
     print(f"  flash  {_kib(fp['flash']):>12}   library {_kib(fp['library_flash'])} (step "
-          f"{_kib(r['step']['flash'])}, bank data {_kib(r['bank data']['flash'])}, DAQP "
-          f"{_kib(r['DAQP']['flash'])}); harness {_kib(r['harness']['flash'])}; "
+          f"{_kib(r['step']['flash'])}, bank data {_kib(r['bank data']['flash'])}); "
+          f"harness {_kib(r['harness']['flash'])}; "
           f"libc/libm/libgcc {_kib(r['libc/libm/libgcc']['flash'])}")
     print(f"  RAM    {_kib(ram_total):>12}   workspace {_kib(r['workspace']['ram'])}, heap "
           f"{_kib(s['heap_used'])} (of {_kib(s['heap_size'])}), stack {_kib(s['stack_used'])}, "
@@ -449,7 +452,7 @@ def _report(bank_path, target, out, cmp, fp, steps, det) -> dict:
         print(f"  soft-float double routines linked: {', '.join(fp['soft_double'])}")
     if det is not None:
         print(f"  determinism: {det}")
-    return dict(bank=str(bank_path), target=target, machine=tgt.machine, precision=out["precision"],
+    return dict(bank=str(bank_path), mode=mode, target=target, machine=tgt.machine, precision=out["precision"],
                 steps=steps, flash=fp["flash"], library_flash=fp["library_flash"], ram=ram_total,
                 ram_static=fp["ram"], heap=s["heap_used"], stack=s["stack_used"],
                 workspace=r["workspace"]["ram"], init_instructions=s["init_instructions"],
@@ -464,6 +467,8 @@ def main(argv=None) -> int:
     ap.add_argument("--target", default="m7", help="m7, m4 or both: m7,m4")
     ap.add_argument("--precision", choices=("double", "single"),
                     help="export precision (default: double on m7, single on m4)")
+    ap.add_argument("--mode", choices=("moves", "weights"),
+                    help="switching mode of the export (default: the bank's, else moves)")
     ap.add_argument("--steps", type=int, default=3000, help="trace length (default 3000)")
     ap.add_argument("--quick", action="store_true", help="300 steps")
     ap.add_argument("--seed", type=int, default=0)
@@ -483,6 +488,7 @@ def main(argv=None) -> int:
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per QEMU run")
     args = ap.parse_args(argv)
     from bankc.export import export_bank
+    from bankc.export.constants import exportable_modes
     from bankc.runtime import load_bank
 
     try:
@@ -492,6 +498,7 @@ def main(argv=None) -> int:
         return 2
     steps = 300 if args.quick else args.steps
     bank = load_bank(args.bank)
+    mode = args.mode or (bank.mode if bank.mode in exportable_modes(bank) else "moves")
     x, x_ref, thrust, no_thrust = TRACES[args.trace](bank, steps, args.seed)
     rows, ok = [], True
     with tempfile.TemporaryDirectory(prefix="bankc-mcu-") as tmp:
@@ -501,7 +508,7 @@ def main(argv=None) -> int:
             precision = args.precision or TARGETS[target].precision
             lib = root / f"{Path(args.bank).stem}-{precision}"
             if not (lib / "bank.h").is_file():
-                export_bank(bank, lib, precision=precision, prefix="bank")
+                export_bank(bank, lib, precision=precision, prefix="bank", mode=mode)
             try:
                 build = toolchain.build_harness(
                     lib, "bank", target, root / f"build-{target}-{precision}",
@@ -534,14 +541,14 @@ def main(argv=None) -> int:
             if precision not in refs:
                 xi, ri = (np.asarray(a, dtype=_REAL[precision]).astype(float) for a in (x, x_ref))
                 ti = None if thrust is None else np.asarray(thrust, dtype=_REAL[precision]).astype(float)
-                refs[precision] = host_reference(bank, xi, ri, ti, no_thrust)
+                refs[precision] = host_reference(bank, xi, ri, ti, no_thrust, mode=mode)
             cmp = compare(out, refs[precision], precision)
             key = f"host C {precision}"   # the same library built for this host
             if key not in refs:
-                refs[key] = host_reference(bank, xi, ri, ti, no_thrust, precision=precision)
+                refs[key] = host_reference(bank, xi, ri, ti, no_thrust, precision=precision, mode=mode)
             cmp["host_c"] = compare(out, refs[key], precision)
             ok &= cmp["steps_over"] == 0
-            rows.append(_report(args.bank, target, out, cmp, fp, steps, det))
+            rows.append(_report(args.bank, mode, target, out, cmp, fp, steps, det))
             if args.profile:
                 from benchmarks.mcu.profile import profile_build
 

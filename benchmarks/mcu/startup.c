@@ -6,8 +6,8 @@
  * with the MPU, then main(); its return value is the exit code of QEMU (semihosting). A
  * fault reports its registers and exits with 70. The symbols come from sections.ld.
  *
- * Why the MPU: QEMU's "flash" at 0x0 is RAM, so a store through a NULL pointer (DAQP's
- * unchecked mallocs when the heap runs out) would silently overwrite the vector table and
+ * Why the MPU: QEMU's "flash" at 0x0 is RAM, so a store through a NULL pointer (say, an
+ * unchecked malloc's when the heap runs out) would silently overwrite the vector table and
  * code. Real flash refuses plain stores; with the region read-only such a store faults here
  * too, and the report says so.
  */

@@ -1,10 +1,10 @@
 """The cross toolchain: the two targets, the harness build, and its footprint from the linker map.
 
-A build compiles the three C files of an export (``PREFIX.c``, ``PREFIX_data.c``,
-``PREFIX_daqp.c``) and the harness (``harness.c``, ``startup.c``, ``semihost.c``,
+A build compiles the two C files of an export (``PREFIX.c``, ``PREFIX_data.c``) and the
+harness (``harness.c``, ``startup.c``, ``semihost.c``,
 ``calib.c``) with the target's flags, and links them against newlib-nano with the board's
 linker script. The footprint reads the map file, so every byte of the image is attributed
-to one object: the library's three, the harness, or the toolchain's libc/libm/libgcc.
+to one object: the library's two, the harness, or the toolchain's libc/libm/libgcc.
 """
 
 from __future__ import annotations
@@ -178,7 +178,7 @@ def build_harness(lib_dir, prefix: str, target: str, out_dir, *, stack_size: int
         and stack must fit in it (the link fails when the static part does not, the
         library's init when its heap does not).
     library_cflags : sequence of str
-        Extra flags for the library's three files only (experiments, e.g. README.md's
+        Extra flags for the library's two files only (experiments, e.g. README.md's
         ``-fsingle-precision-constant``).
 
     Raises
@@ -192,7 +192,7 @@ def build_harness(lib_dir, prefix: str, target: str, out_dir, *, stack_size: int
     out.mkdir(parents=True, exist_ok=True)
     precision = library_precision(lib, prefix)
     commands: list = []
-    roles = {f"{prefix}.o": "step", f"{prefix}_data.o": "bank data", f"{prefix}_daqp.o": "DAQP"}
+    roles = {f"{prefix}.o": "step", f"{prefix}_data.o": "bank data"}
     objs = [_compile(tools, tgt, lib / (Path(name).stem + ".c"), out / name,
                      [f"-I{lib}", *library_cflags], commands)
             for name in roles]
@@ -284,7 +284,7 @@ def _role(obj: str, name: str, build: Build) -> str:
     return "libc/libm/libgcc"
 
 
-ROLES = ("step", "bank data", "DAQP", "workspace", "harness", "libc/libm/libgcc", "padding")
+ROLES = ("step", "bank data", "workspace", "harness", "libc/libm/libgcc", "padding")
 
 
 def footprint(build: Build) -> dict:
@@ -296,7 +296,7 @@ def footprint(build: Build) -> dict:
         ``by_role``: role -> ``{"text", "rodata", "data", "bss", "flash", "ram"}`` (bytes;
         ``text`` includes the vector table and .ARM.exidx); ``flash`` and ``ram`` totals
         (``ram`` static only: .data + .bss; heap and stack are measured by the run);
-        ``library_flash`` / ``library_ram`` (step + bank data + DAQP, + the workspace for
+        ``library_flash`` / ``library_ram`` (step + bank data, + the workspace for
         RAM); ``size``: arm-none-eabi-size's text, data, bss, which the totals equal;
         ``soft_double``: the libgcc soft-float double routines linked (a single-precision
         FPU runs double arithmetic through them).
@@ -320,7 +320,7 @@ def footprint(build: Build) -> dict:
     if (total["text"] + total["rodata"], total["data"], total["bss"]) != (size["text"], size["data"], size["bss"]):
         raise BuildError(f"{build.map_file}: the map's sections {total} do not add up to "
                          f"arm-none-eabi-size's {size}")
-    lib = ("step", "bank data", "DAQP")
+    lib = ("step", "bank data")
     nm = _run([tools["nm"], build.elf]).stdout.split()
     soft = sorted({s for s in nm if re.fullmatch(r"__aeabi_(d\w+|[fi]2d|l2d|ul2d|ui2d)|__\w+df[23]", s)})
     return dict(by_role=by_role, flash=sum(r["flash"] for r in by_role.values()),

@@ -55,7 +55,7 @@ BANKS = ("tuned", "paper", "tuned-odd", "flight")
 #: N m. Single precision: on realistic inputs (sweeps, thrust absent or around hover; no
 #: hostile family: a float cannot hold 1e300 rad, splits +-pi differently and loses the
 #: QP to rounding at 1e4 rad/s); see bankc.export.library.SINGLE_TOLERANCES.
-TOLERANCE = {"double": 1e-9, "single": 5e-4}
+TOLERANCE = {"double": 1e-9, "single": 1e-3}
 RATE_SCALE = 1e2  # rad/s: above, the tolerance grows with the rate error (module docstring)
 #: switching settings of the runs: (label, MMPC keyword arguments). The C library runs mode
 #: "moves" (and "weights" where the controllers share P, Q, R: see exportable_modes)

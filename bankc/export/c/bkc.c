@@ -436,46 +436,62 @@ static bkc_real bkc_worst(const bkc_solver *sv, int *p, bkc_real *side)
     return best;
 }
 
-/* ActiveSetQP._last_optimum: the remembered active set of controller c, when it is the
-   optimum; 1 and sv->z set, else 0 (and forgotten) */
-static int bkc_last_optimum(bkc_workspace *ws, int c)
+/* ActiveSetQP._warm_start: the remembered active set of controller c, its rows with a
+   negative multiplier dropped (the most negative first; *drops counts them). Returns 1 when
+   it is the optimum (sv->z set), 2 when it is a dual-feasible start (sv->z, w, lam and the
+   QR of its *k rows set), 0 for a start from z = 0 */
+static int bkc_warm_start(bkc_workspace *ws, int c, int s, int *k_out, int *drops)
 {
-    bkc_solver *sv = &ws->sv;
+    bkc_solver *sv = &ws->sv[s];
     int k = ws->n_last[c], j, i, p;
     bkc_real side, worst, acc;
+    *k_out = 0;
+    *drops = 0;
     if (k == 0) return 0;
     ws->n_last[c] = 0;
-    bkc_qr_clear(sv);
-    for (j = 0; j < k; j++) {
-        sv->act[j] = ws->last_act[c][j];
-        sv->side[j] = (bkc_real)ws->last_side[c][j];
-        bkc_unit_row(c, sv->act[j], sv->side[j], sv->c);
-        bkc_project(sv, sv->c);
-        bkc_qr_add(sv, j);
-        if (!(BKC_FABS(sv->R[j * BKC_NV + j]) > ws->zero_tol)) return 0;  /* dependent rows */
+    if (ws->sv_owner[s] != c) {  /* the factorization is not at hand: rebuild it */
+        ws->sv_owner[s] = c;
+        bkc_qr_clear(sv);
+        for (j = 0; j < k; j++) {
+            sv->act[j] = ws->last_act[c][j];
+            sv->side[j] = (bkc_real)ws->last_side[c][j];
+            bkc_unit_row(c, sv->act[j], sv->side[j], sv->c);
+            bkc_project(sv, sv->c);
+            bkc_qr_add(sv, j);
+        }
     }
-    bkc_active_bounds(sv, sv->r, k);
-    bkc_forward_t(sv, sv->r, sv->y, k);     /* lambda = -R^-1 R^-T b_A */
-    bkc_back(sv, sv->y, sv->lam, k);
-    for (j = 0; j < k; j++) {
-        sv->lam[j] = -sv->lam[j];
-        if (!(sv->lam[j] >= -ws->zero_tol)) return 0;  /* also for NaN */
+    for (;;) {
+        for (j = 0; j < k; j++)
+            if (!(BKC_FABS(sv->R[j * BKC_NV + j]) > ws->zero_tol)) return 0;  /* dependent rows */
+        bkc_active_bounds(sv, sv->r, k);
+        bkc_forward_t(sv, sv->r, sv->y, k);     /* y = R^-T b_A */
+        bkc_back(sv, sv->y, sv->lam, k);        /* lambda = -R^-1 y */
+        p = 0;
+        for (j = 0; j < k; j++) {
+            sv->lam[j] = -sv->lam[j];
+            if (!(sv->lam[j] - sv->lam[j] == 0)) return 0;  /* NaN or Inf */
+            if (sv->lam[j] < sv->lam[p]) p = j;
+        }
+        if (sv->lam[p] >= -ws->zero_tol) break;  /* every lambda >= 0 */
+        bkc_qr_drop(sv, k, p);                 /* the most negative multiplier's row leaves */
+        k--;
+        (*drops)++;
+        if (k == 0) return 0;
     }
-    for (i = 0; i < BKC_NV; i++) sv->z[i] = 0;  /* z = -C_A' lambda */
-    for (j = 0; j < k; j++) {
-        bkc_unit_row(c, sv->act[j], sv->side[j], sv->c);
-        for (i = 0; i < BKC_NV; i++) sv->z[i] -= sv->lam[j] * sv->c[i];
-    }
-    for (j = 0; j < k; j++) {  /* the active rows hold with equality */
+    bkc_span(sv, sv->y, sv->z, k);           /* z = J[:, :k] y = -C_A' lambda */
+    for (j = 0; j < k; j++) {  /* the active rows hold with equality, relative to their bound */
         bkc_unit_row(c, sv->act[j], sv->side[j], sv->c);
         acc = 0;
         for (i = 0; i < BKC_NV; i++) acc += sv->c[i] * sv->z[i];
-        if (!(BKC_FABS(acc - sv->r[j]) <= ws->primal_tol)) return 0;
+        if (!(BKC_FABS(acc - sv->r[j]) <= ws->primal_tol * (1 + BKC_FABS(sv->r[j])))) return 0;
     }
     bkc_rinv_times(bkc_rinv[c], sv->z, sv->y);
     bkc_row_values(c, sv->z, sv->y, sv->w);
+    for (j = 0; j < k; j++)  /* the active rows hold (checked just above) */
+        sv->w[sv->act[j]] = sv->side[j] > 0 ? sv->b_up[sv->act[j]] : sv->b_lo[sv->act[j]];
     worst = bkc_worst(sv, &p, &side);
-    if (!(worst <= ws->primal_tol)) return 0;
+    *k_out = k;
+    if (!(worst <= ws->primal_tol)) return worst == worst ? 2 : 0;
     ws->n_last[c] = k;
     return 1;
 }
@@ -484,11 +500,14 @@ static int bkc_last_optimum(bkc_workspace *ws, int c)
    the exit flag; V (3 NB) and *iterations set */
 static int bkc_solve(bkc_workspace *ws, int c, bkc_real *V, int *iterations)
 {
-    bkc_solver *sv = &ws->sv;
+    /* the working set holding c's factorization, else the one not used last */
+    int slot = ws->sv_owner[0] == c ? 0 : (ws->sv_owner[1] == c ? 1 : 1 - ws->sv_recent);
+    bkc_solver *sv = &ws->sv[slot];
     const bkc_real *s = bkc_scale[c];
-    int i, j, p = 0, k = 0, it = 0, pending = 0, j_block;
+    int i, j, p = 0, k = 0, it = 0, pending = 0, j_block, start;
     bkc_real viol = 0, side = 1, lam_p = 0, delta, t1, t2, t, ratio;
     *iterations = 0;
+    ws->sv_recent = slot;
     if (ws->dirty[c]) {  /* after a failure: forget the active set */
         ws->n_last[c] = 0;
         ws->dirty[c] = 0;
@@ -500,10 +519,15 @@ static int bkc_solve(bkc_workspace *ws, int c, bkc_real *V, int *iterations)
         sv->b_up[i] = s[i] * (ws->upper[i] - sv->w[i]);
         sv->b_lo[i] = s[i] * (ws->lower[i] - sv->w[i]);
     }
-    if (!bkc_last_optimum(ws, c)) {
-        bkc_qr_clear(sv);
-        for (i = 0; i < BKC_NV; i++) sv->z[i] = 0;
-        for (i = 0; i < BKC_NM; i++) sv->w[i] = 0;
+    start = bkc_warm_start(ws, c, slot, &k, &it);
+    if (start != 1) {
+        if (start == 0) {  /* from z = 0 */
+            ws->sv_owner[slot] = c;
+            bkc_qr_clear(sv);
+            k = 0;
+            for (i = 0; i < BKC_NV; i++) sv->z[i] = 0;
+            for (i = 0; i < BKC_NM; i++) sv->w[i] = 0;
+        }
         for (;;) {
             if (!pending) {
                 viol = bkc_worst(sv, &p, &side);
@@ -602,6 +626,8 @@ static int bkc_fault(bkc_workspace *ws, int c, int flag)
         ws->last_side[c][i] = 1;
     }
     ws->n_last[c] = BKC_NV;
+    if (ws->sv_owner[0] == c) ws->sv_owner[0] = -1;  /* so that the check rebuilds it */
+    if (ws->sv_owner[1] == c) ws->sv_owner[1] = -1;
     return flag;
 }
 
@@ -904,6 +930,8 @@ void bkc_reset(bkc_workspace *ws)
         ws->n_last[c] = 0;
         ws->dirty[c] = 0;
     }
+    ws->sv_owner[0] = ws->sv_owner[1] = -1;
+    ws->sv_recent = 0;
 }
 
 const char *bkc_status_name(int status)

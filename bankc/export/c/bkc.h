@@ -134,7 +134,8 @@ typedef struct {
     int on;                                /* mode "moves": a switch is in progress */
 } bkc_switch;
 
-/* ---- the solver's working set (one for all controllers) ------------------------------- */
+/* ---- the solver's working sets: two, each holding one controller's last active set and
+   its QR factorization (a steady step and both QPs of a switch step reuse theirs) --------- */
 typedef struct {
     bkc_real J[BKC_NV * BKC_NV];           /* (n, n) orthogonal, by columns: C_A' = J[:, :k] R */
     bkc_real R[BKC_NV * BKC_NV];           /* (n, n) upper triangular, by columns */
@@ -171,7 +172,9 @@ typedef struct {
     signed char last_side[BKC_MR][BKC_NV];
     int n_last[BKC_MR];
     int dirty[BKC_MR];                     /* a failed solve: the next one forgets the active set */
-    bkc_solver sv;
+    bkc_solver sv[2];
+    int sv_owner[2];                       /* controller whose active set sv[i] factorizes, -1 none */
+    int sv_recent;                         /* the working set used last */
 #ifdef BKC_FAULT_INJECTION
     int faults[64], n_faults;              /* exit flags the next solves report (tests; >= N + 1, N <= 50) */
 #endif
