@@ -28,9 +28,9 @@ import numpy as np
 
 from bankc.errors import BankcTypeError, Status
 from bankc.format import NU, NX
+from bankc.runtime.activeset import ACTIVESET_STATUS
 from bankc.runtime.bank import SWITCHING_MODES, Bank
 from bankc.runtime.controller import MMPC, StepResult, _as_bank
-from bankc.runtime.activeset import ACTIVESET_STATUS
 from bankc.runtime.workspace import Settings, check_options
 
 __all__ = ["CMMPC", "SETTINGS", "InitError", "compiled_module"]
