@@ -113,6 +113,28 @@ def test_the_attitude_state_and_the_euler_inputs():
     assert np.allclose(xs, x) and np.allclose(xr, [0.0, 0.4, 0.0, 0.0, 0.0, 0.7])
 
 
+def _se3_rotation(b3, yaw):
+    """SE3Control's R_d for a thrust direction and heading: b2 = b3 x c1 normalized."""
+    b3 = np.asarray(b3, float) / np.linalg.norm(b3)
+    b2 = np.cross(b3, [math.cos(yaw), math.sin(yaw), 0.0])
+    b2 /= np.linalg.norm(b2)
+    return np.column_stack([np.cross(b2, b3), b2, b3])
+
+
+@pytest.mark.parametrize("b3, yaw_d, yaw", [((0.5, 0.5, 0.7), 0.0, 0.1), ((-0.3, 0.6, 0.8), 1.0, 0.9),
+                                            ((0.0, 0.0, 1.0), -2.0, 0.0)])
+def test_thrust_direction_inputs_keep_the_thrust_direction_and_the_heading(b3, yaw_d, yaw):
+    R_des = _se3_rotation(b3, yaw_d)
+    x, x_ref = rb.ThrustDirectionInputs()(_rz(yaw), np.zeros(3), R_des, np.array([0, 0, 0.5]))
+    roll_d, pitch_d, yaw_ref = x_ref[:3]
+    assert np.allclose(_rz(yaw) @ _ry(pitch_d) @ _rx(roll_d) @ [0, 0, 1], R_des[:, 2], atol=1e-12)
+    assert yaw_ref == pytest.approx(yaw_d, abs=1e-12) and np.allclose(x_ref[3:], [0, 0, 0.5])
+    assert x[2] == pytest.approx(yaw)
+    # the plain ZYX angles of the same R_des carry another yaw once the vehicle is tilted
+    zyx = rb.EulerInputs()(np.eye(3), np.zeros(3), R_des, np.zeros(3))[1]
+    assert np.allclose(_rz(zyx[2]) @ _ry(zyx[1]) @ _rx(zyx[0]), R_des, atol=1e-12)
+
+
 @pytest.mark.parametrize("angle", [0.0, 0.3, -1.7, 3.0])
 def test_rotation_angle_is_the_closed_form_angle(angle):
     assert rb.rotation_angle(np.eye(3), _ry(angle)) == pytest.approx(abs(angle), abs=1e-7)
@@ -210,12 +232,21 @@ def test_the_plus_stand_in_lies_inside_the_x_frame_at_zero_yaw(thrust_factor, rn
     assert fi.min() >= f_lo - 1e-9 and fi.max() <= f_hi * (1 + 1e-9)
     fi = _x_rotor_thrusts(f, T, [1.01 * x_extent, 0, 0])
     assert fi.min() < f_lo or fi.max() > f_hi
-    # the stand-in has as much while the lower speed limit binds (2 T/4 <= mid-range), less above
-    mid = 0.5 * (f_lo + f_hi)
-    if T / 2 <= mid:
-        assert plus.torque_extent(T)[0] == pytest.approx(x_extent, rel=1e-12)
-    else:
-        assert plus.torque_extent(T)[0] < x_extent
+    # the stand-in moves rotors 2 and 4 only (1 and 3 stay at T/4 for zero yaw): half as much
+    plus_extent = 2 * f.plus_arm_length * min(f_hi - T / 4, T / 4 - f_lo)
+    assert plus_extent == pytest.approx(x_extent / 2, rel=1e-12)
+    assert plus.contains(T, [0.999 * plus_extent, 0, 0]) and not plus.contains(T, [1.001 * plus_extent, 0, 0])
+
+
+def test_with_yaw_torque_the_plus_stand_in_reaches_beyond_the_x_frame():
+    """Roll with some yaw: the stand-in's rows allow what the X frame's rotors cannot make."""
+    f = rb.vehicle_facts(HUMMINGBIRD)
+    plus = f.plus_stand_in()
+    T = f.mass * 9.81
+    tau = np.array([0.5, 0.0, 0.1])
+    assert plus.contains(T, tau)
+    fi = _x_rotor_thrusts(f, T, tau)
+    assert fi.min() < 0.0  # a rotor would have to push down
 
 
 def test_a_plus_frame_keeps_its_arm_and_odd_frames_are_refused():
@@ -327,3 +358,22 @@ def test_a_controller_slower_than_whole_simulation_steps_is_refused(hover_bank):
     spec = rb.trajectories(quick=True)["circle"]
     with pytest.raises(BankcValueError, match="whole number"):
         rb.run_case(quad_params, spec, rb.HeldSE3(quad_params, 0.003), sim_rate=500)
+
+
+@needs_rotorpy
+def test_the_study_runs_in_quick_mode(tmp_path):
+    import json
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    res = subprocess.run([sys.executable, str(root / "examples" / "rotorpy_study.py"), "--quick",
+                          "--jobs", "2", "--out", str(tmp_path)], capture_output=True, text=True,
+                         timeout=600)
+    assert res.returncode == 0, res.stdout + res.stderr
+    data = json.loads((tmp_path / "rotorpy.json").read_text())
+    flights = data["flights"]
+    assert len(flights) == 4 * 2 * 3  # trajectories x (no wind, one seed) x controllers
+    assert {f["controller"] for f in flights} == {"SE3", "LMPC", "MMPC"}
+    assert not any(f["diverged"] for f in flights)
+    assert data["banks"]["lmpc"]["controllers"] == 1
+    page = (tmp_path / "rotorpy.md").read_text()
+    assert "quick mode" in page and "| MMPC |" in page and (tmp_path / "rotorpy-fast-circle.png").is_file()

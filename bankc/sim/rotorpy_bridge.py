@@ -57,6 +57,7 @@ __all__ = [
     "attitude_state",
     "rotation_angle",
     "EulerInputs",
+    "ThrustDirectionInputs",
     "dryden_wind",
     "WindSpec",
     "TrajectorySpec",
@@ -276,6 +277,27 @@ class EulerInputs:
         return x, x_ref
 
 
+class ThrustDirectionInputs(EulerInputs):
+    """Another Euler reference for the same desired thrust direction: bankc's own position
+    loop's (:mod:`bankc.sim.position`). The desired body z axis b3_d = R_d e3 is kept;
+    roll_d, pitch_d are its ZYX angles in the frame turned by the *measured* yaw, and
+    yaw_d is the heading SE3Control was given (c1 = b2_d x e3 normalized, as its b2_d is
+    normal to c1). SE3Control's R_d expressed in ZYX angles instead carries a yaw that
+    swings with the tilt direction (its heading rule is not eq. 1's).
+    """
+
+    def __call__(self, R, omega, R_des, omega_des):
+        x = np.concatenate([euler_from_rotation(R), omega])
+        b3, b2 = R_des[:, 2], R_des[:, 1]
+        yaw = x[2]
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        fx, fy = cy * b3[0] + sy * b3[1], -sy * b3[0] + cy * b3[1]
+        pitch_des = math.atan2(fx, b3[2])
+        roll_des = math.atan2(-fy, math.hypot(fx, b3[2]))
+        yaw_des = math.atan2(-b2[0], b2[1])
+        return x, np.array([roll_des, pitch_des, yaw_des, *omega_des])
+
+
 # ---- wind -----------------------------------------------------------------------------
 
 
@@ -415,7 +437,7 @@ def trajectories(quick: bool = False) -> dict:
     0.2 Hz); ``lissajous``: ``TwoDLissajous(A=1, B=1, a=2, b=1)``, a figure eight;
     ``minsnap``: ``MinSnap`` through :data:`MINSNAP_WAYPOINTS` at 2 m/s average;
     ``fast-circle``: a level circle of 1 m at 0.5 Hz (9.9 m/s^2 centripetal, ~45 deg of
-    tilt from the feed-forward alone). ``quick`` flies 1.5 s of each.
+    tilt from the feed-forward alone). ``quick`` flies 0.5 s of each.
     """
     specs = [
         TrajectorySpec("circle", "ThreeDCircularTraj, r = (1, 1, 1) m, 0.2 Hz", 10.0,
@@ -429,7 +451,7 @@ def trajectories(quick: bool = False) -> dict:
     out = {}
     for s in specs:
         if quick:
-            s = TrajectorySpec(s.name, s.description, 1.5, s.make)
+            s = TrajectorySpec(s.name, s.description, 0.5, s.make)
         out[s.name] = s
     return out
 
@@ -489,6 +511,8 @@ class StepLog:
         s.
     thrust : list of float
         N, the collective thrust the step was given (SE3's).
+    x, x_ref : list of ndarray
+        The runtime's inputs, shape (6,) each.
     u : list of ndarray
         N*m, the torque commanded.
     controller : list of int
@@ -505,6 +529,8 @@ class StepLog:
 
     t: list = field(default_factory=list)
     thrust: list = field(default_factory=list)
+    x: list = field(default_factory=list)
+    x_ref: list = field(default_factory=list)
     u: list = field(default_factory=list)
     controller: list = field(default_factory=list)
     status: list = field(default_factory=list)
@@ -565,6 +591,8 @@ class BankcAttitudeLoop(_Held):
         log = self.log
         log.t.append(float(t))
         log.thrust.append(thrust)
+        log.x.append(x)
+        log.x_ref.append(x_ref)
         log.u.append(res.u)
         log.controller.append(int(res.controller))
         log.status.append(res.status.name)
@@ -597,7 +625,7 @@ def _stop_rule(t, state):
     return None
 
 
-def initial_state(quad_params: dict, flat0: dict) -> dict:
+def initial_state(quad_params: dict, flat0: dict, at_rest: bool = False) -> dict:
     """A RotorPy initial state on the trajectory: its position and velocity at t = 0, the
     attitude SE3Control would command for its feed-forward acceleration and yaw, no body
     rates, every rotor at the speed that carries that thrust.
@@ -607,8 +635,13 @@ def initial_state(quad_params: dict, flat0: dict) -> dict:
     quad_params : dict
     flat0 : dict
         The trajectory's flat outputs at t = 0.
+    at_rest : bool
+        Instead: at the trajectory's first position, at rest, level, at the trajectory's
+        yaw, rotors at hover speed (RotorPy's examples start so).
     """
     m, k_eta = float(quad_params["mass"]), float(quad_params["k_eta"])
+    if at_rest:
+        flat0 = dict(flat0, x_dot=np.zeros(3), x_ddot=np.zeros(3))
     f = m * (np.asarray(flat0["x_ddot"], float) + np.array([0.0, 0.0, GRAVITY]))
     b3 = f / np.linalg.norm(f)
     yaw = float(flat0["yaw"])
@@ -656,6 +689,8 @@ class CaseResult:
         s flown (less than asked when the flight diverged).
     position_rms_m : float
         RMS of |x - x_d| over every simulation step, m.
+    position_rms_settled_m : float
+        The same from ``settle_s`` on (NaN for a shorter flight), m.
     attitude_rms_deg : float
         RMS of the angle between the commanded rotation (SE3Control's R_d) and the
         attitude, deg.
@@ -697,6 +732,7 @@ class CaseResult:
     wind_seed: int | None
     duration_s: float
     position_rms_m: float
+    position_rms_settled_m: float
     attitude_rms_deg: float
     max_tilt_deg: float
     at_bank_limit: float
@@ -725,8 +761,8 @@ def _on_limit(rotors: Rotors, box, thrust: float, u, beyond: bool) -> bool:
 
 
 def run_case(quad_params: dict, trajectory: TrajectorySpec, controller, *, wind: WindSpec | None = None,
-             sim_rate: int = DEFAULT_SIM_RATE, limit_rotors: Rotors | None = None,
-             limit_box=None) -> tuple[CaseResult, dict]:
+             sim_rate: int = DEFAULT_SIM_RATE, start_at_rest: bool = False, settle_s: float = 2.0,
+             limit_rotors: Rotors | None = None, limit_box=None) -> tuple[CaseResult, dict]:
     """Fly one trajectory in RotorPy with one controller.
 
     Parameters
@@ -744,6 +780,11 @@ def run_case(quad_params: dict, trajectory: TrajectorySpec, controller, *, wind:
     sim_rate : int
         RotorPy's simulation rate, Hz; a controller's sample time must be a whole number
         of its steps.
+    start_at_rest : bool
+        Start at rest at the trajectory's first point (:func:`initial_state`); default: on
+        the trajectory, moving with it.
+    settle_s : float
+        s: :attr:`CaseResult.position_rms_settled_m` counts from here.
     limit_rotors, limit_box : optional
         The bank's rotor rows (:class:`bankc.quadrotor.Rotors`) and torque box (N*m,
         shape (3,)) for :attr:`CaseResult.at_bank_limit`; default: the "+" stand-in of
@@ -754,7 +795,8 @@ def run_case(quad_params: dict, trajectory: TrajectorySpec, controller, *, wind:
     result : CaseResult
     series : dict
         Time series: ``t`` (s), ``x``, ``x_des`` (m), ``tilt_deg``, ``att_err_deg``, and for
-        a bankc controller ``tick_t`` (s), ``u`` (N*m), ``controller``.
+        a bankc controller ``tick_t`` (s), ``u`` (N*m), ``controller``, ``tick_x``,
+        ``tick_x_ref`` (the runtime's inputs) and ``tick_thrust`` (N).
     """
     from rotorpy.estimators.nullestimator import NullEstimator
     from rotorpy.sensors.external_mocap import MotionCapture
@@ -773,7 +815,7 @@ def run_case(quad_params: dict, trajectory: TrajectorySpec, controller, *, wind:
     rotors = limit_rotors or facts.plus_stand_in()
     box = np.asarray(limit_box if limit_box is not None else rotors.torque_extent_any_thrust(), float)
     traj = trajectory.make()
-    x0 = initial_state(quad_params, traj.update(0.0))
+    x0 = initial_state(quad_params, traj.update(0.0), at_rest=start_at_rest)
     vehicle = Multirotor(quad_params, initial_state=x0, control_abstraction="cmd_ctbm")
     wind_profile = NoWind() if wind is None else dryden_wind(wind, dt)
     zeros = np.zeros(3)
@@ -796,7 +838,7 @@ def run_case(quad_params: dict, trajectory: TrajectorySpec, controller, *, wind:
     if out is None:
         nan = float("nan")
         return (CaseResult(trajectory.name, name, None if wind is None else wind.seed, nan, nan, nan,
-                           nan, nan, nan, -1, None, None, None, None, {}, exit_name, True, None,
+                           nan, nan, nan, nan, -1, None, None, None, None, {}, exit_name, True, None,
                            None, wall), {})
     t, state, control, flat, exit_status = out[0], out[1], out[2], out[3], out[8]
     exit_name = exit_status.name if isinstance(exit_status, (ExitStatus, Stop)) else str(exit_status)
@@ -826,7 +868,8 @@ def run_case(quad_params: dict, trajectory: TrajectorySpec, controller, *, wind:
         position_cpu = float(np.median(log.position_cpu_ns)) / 1e3
         iterations = (float(np.mean(log.iterations)), int(np.max(log.iterations)))
         statuses = {s: log.status.count(s) for s in sorted(set(log.status))}
-        series.update(tick_t=np.array(log.t), u=u, controller=ctl)
+        series.update(tick_t=np.array(log.t), u=u, controller=ctl, tick_x=np.array(log.x),
+                      tick_x_ref=np.array(log.x_ref), tick_thrust=np.array(log.thrust))
     else:
         every = max(1, int(round(Ts / dt)))
         idx = np.arange(0, len(TM), every)
@@ -838,6 +881,8 @@ def run_case(quad_params: dict, trajectory: TrajectorySpec, controller, *, wind:
     result = CaseResult(
         trajectory=trajectory.name, controller=name, wind_seed=None if wind is None else wind.seed,
         duration_s=float(t[-1]), position_rms_m=float(np.sqrt(np.mean(pos_err**2))),
+        position_rms_settled_m=(float(np.sqrt(np.mean(pos_err[t >= settle_s] ** 2)))
+                                if np.any(t >= settle_s) else float("nan")),
         attitude_rms_deg=float(np.sqrt(np.mean(att_err**2))), max_tilt_deg=float(tilt.max()),
         at_bank_limit=at_limit, mixer_clipped=float(np.mean(clipped)), controller_changes=changes,
         step_cpu_us=step_cpu, step_wall_us=step_wall, position_cpu_us=position_cpu,
