@@ -70,8 +70,9 @@ DIAGNOSTICS = (
     ("thrust-direction", "the same thrust direction given as bankc's own position loop "
      "gives it (roll, pitch at the measured yaw; SE3's heading as the yaw)",
      ("LMPC", "MMPC"), TRAJECTORIES, {"inputs": "thrust-direction"}),
-    ("soft-r", "R scaled by the square of the hover stiffness ratio to SE3 (R = 38.7 I): a "
-     "hover law about as stiff as SE3's", ("LMPC", "MMPC"), ("fast-circle",), {"bank": "soft-r"}),
+    ("soft-r", "R scaled by the square of the hover stiffness ratio to SE3 (R = 38.7 I), "
+     "meant to bring the hover law near SE3's stiffness (the table above gives what it gave)",
+     ("LMPC", "MMPC"), ("fast-circle",), {"bank": "soft-r"}),
 )
 SOFT_R = 38.7  # (6.22)^2: the measured hover stiffness ratio to SE3, squared
 
@@ -199,14 +200,13 @@ def stiffness(banks: dict) -> dict:
         c = hover_controller(b)
         K = -np.asarray(b.K0[c])
         A, B = np.asarray(b.A[c]), np.asarray(b.B[c])
-        z = np.linalg.eigvals(A - B @ K)
-        s = np.log(z.astype(complex)) / float(b.sample_time)
-        wn = np.abs(s)
+        roll = [0, 3]  # the hover model is decoupled: roll angle and roll rate
+        Acl = (A - B @ K)[np.ix_(roll, roll)]
+        s = np.log(np.linalg.eigvals(Acl).astype(complex)) / float(b.sample_time)
         info = {"angle_gain": np.diag(K[:, :3]).tolist(), "rate_gain": np.diag(K[:, 3:]).tolist(),
                 "angle_ratio": (np.diag(K[:, :3]) / (J * se3.kp_att)).tolist(),
                 "rate_ratio": (np.diag(K[:, 3:]) / (J * se3.kd_att)).tolist(),
-                "closed_loop_wn_rad_s": sorted(set(np.round(wn, 3).tolist())),
-                "closed_loop_zeta": sorted(set(np.round(-s.real / wn, 3).tolist()))}
+                "roll_poles_rad_s": sorted((-s.real).round(2).tolist())}
         if key == "mmpc":
             norms = [float(np.linalg.norm(np.asarray(b.K0[i])[:, :3], 2)) for i in range(b.n_controllers)]
             off = [float(np.abs(np.asarray(b.K0[i])[:2, 2]).max()) for i in range(b.n_controllers)]
@@ -280,6 +280,12 @@ def _git(*args) -> str:
         return "unknown"
 
 
+def _progress(i: int, n: int, f: dict) -> dict:
+    print(f"[{i + 1}/{n}] {f['trajectory']} {f['controller']} seed {f['wind_seed']} "
+          f"{f['diagnostic'] or ''}: {f['position_rms_m']:.3f} m, {f['wall_s']:.0f} s", flush=True)
+    return f
+
+
 def measure(work: Path, quick: bool, jobs: int) -> dict:
     import importlib.metadata as md
 
@@ -300,9 +306,10 @@ def measure(work: Path, quick: bool, jobs: int) -> dict:
     if jobs > 1:
         from multiprocessing import get_context
         with get_context("spawn").Pool(jobs) as pool:
-            flights = pool.map(run_one, todo, chunksize=1)
+            flights = [_progress(i, len(todo), f) for i, f in
+                       enumerate(pool.imap(run_one, todo, chunksize=1))]
     else:
-        flights = [run_one(c) for c in todo]
+        flights = [_progress(i, len(todo), run_one(c)) for i, c in enumerate(todo)]
     facts = vehicle_facts(quad_params)
     return {
         "kind": "bankc rotorpy study", "quick": quick, "date": datetime.date.today().isoformat(),
@@ -346,13 +353,15 @@ def _flight_row(f, label=None) -> list:
     div = "**yes** (" + f["exit"] + f", {f['duration_s']:.2f} s)" if f["diverged"] else "no"
     changes = "-" if f["controller_changes"] < 0 else str(f["controller_changes"])
     return [label or f["controller"], _f(f["position_rms_m"]), _f(f["position_rms_settled_m"]),
-            _f(f["attitude_rms_deg"]), _f(f["max_tilt_deg"]), _pct(f["at_bank_limit"]),
+            _f(f["attitude_rms_deg"]), _f(f["thrust_direction_rms_deg"]), _f(f["max_tilt_deg"]),
+            _pct(f["at_bank_limit"]),
             _pct(f["mixer_clipped"]), changes,
             "-" if step is None else f"{step[0]:.0f} / {step[1]:.0f}",
             "-" if f["position_cpu_us"] is None else f"{step[0] / f['position_cpu_us']:.1f}", div]
 
 
-HEADER = ["controller", "position RMS [m]", "after 2 s [m]", "attitude RMS [deg]", "max tilt [deg]",
+HEADER = ["controller", "position RMS [m]", "after 2 s [m]", "attitude RMS [deg]",
+          "thrust direction RMS [deg]", "max tilt [deg]",
           "torque at bank limit", "mixer clipped", "controller changes",
           "step CPU median / p99 [us]", "step / SE3 update", "diverged"]
 
@@ -365,11 +374,12 @@ def _mean_over_seeds(flights, traj, ctl) -> list:
     def m(key):
         vals = [f[key] for f in fs]
         return float(np.mean(vals)), float(np.min(vals)), float(np.max(vals))
-    pos, att = m("position_rms_m"), m("attitude_rms_deg")
+    pos, att, b3 = m("position_rms_m"), m("attitude_rms_deg"), m("thrust_direction_rms_deg")
     lim, clip = m("at_bank_limit"), m("mixer_clipped")
     div = sum(f["diverged"] for f in fs)
     ch = [f["controller_changes"] for f in fs]
     return [ctl, f"{_f(pos[0])} ({_f(pos[1])}-{_f(pos[2])})", f"{_f(att[0])} ({_f(att[1])}-{_f(att[2])})",
+            f"{_f(b3[0])} ({_f(b3[1])}-{_f(b3[2])})",
             _pct(lim[0]), _pct(clip[0]), "-" if ch[0] < 0 else "/".join(str(c) for c in ch),
             f"{div} of {len(fs)}"]
 
@@ -454,9 +464,23 @@ def render(data: dict, figures: list) -> str:
             s = st[key]
             rows.append([key, f"{_f(s['angle_gain'][0], '.3g')} / {_f(s['rate_gain'][0], '.3g')}",
                          f"{_f(s['angle_ratio'][0], '.3g')}x", f"{_f(s['rate_ratio'][0], '.3g')}x",
-                         ", ".join(_f(w, ".3g") for w in s["closed_loop_wn_rad_s"])])
+                         ", ".join(_f(w, ".3g") for w in s["roll_poles_rad_s"])])
+    rows.append(["SE3", f"{_f(se3['angle_gain'][0], '.3g')} / {_f(se3['rate_gain'][0], '.3g')}",
+                 "1x", "1x", f"{_f(se3['wn_rad_s'], '.3g')} (double)"])
     lines += _table(["hover law", "roll gain [N m/rad] / [N m s/rad]", "angle gain / SE3",
-                     "rate gain / SE3", "closed-loop |s| [rad/s]"], rows)
+                     "rate gain / SE3", "roll closed-loop poles [rad/s]"], rows)
+    lmpc = st.get("lmpc")
+    if lmpc:
+        lines += [
+            "",
+            f"The bank's hover law is {_f(lmpc['angle_ratio'][0], '.2f')}x as stiff as SE3's in "
+            f"angle gain and {_f(lmpc['rate_ratio'][0], '.2f')}x in rate gain, so it is heavily "
+            f"damped: its slower roll pole ({_f(lmpc['roll_poles_rad_s'][0], '.3g')} rad/s, on "
+            "the bank's model, motors and delay left out) is slower than SE3's double pole at "
+            f"{_f(se3['wn_rad_s'], '.3g')} rad/s, its faster one "
+            f"({_f(lmpc['roll_poles_rad_s'][-1], '.3g')} rad/s) is what the 5 ms motors and the "
+            "250 Hz hold must follow.",
+        ]
     if "mmpc" in st:
         m = st["mmpc"]
         lines += [
@@ -479,13 +503,14 @@ def render(data: dict, figures: list) -> str:
             lines += [f"Dryden wind, seeds {', '.join(str(s) for s in data['wind']['seeds'])}: mean "
                       "(min-max) over the seeds:", ""]
             lines += _table(["controller", "position RMS [m]", "attitude RMS [deg]",
-                             "torque at bank limit", "mixer clipped", "controller changes",
+                             "thrust direction RMS [deg]", "torque at bank limit", "mixer clipped", "controller changes",
                              "diverged"], rows) + [""]
     lines += [
         "Columns: position RMS of |x - x_d| over every 2 ms step from t = 0 (every flight starts "
         "on the trajectory, moving with it, at the attitude of its feed-forward), and from "
         f"t = {data['settle_s']:g} s on; attitude RMS: the angle between SE3Control's desired "
-        "rotation and the attitude; torque at bank limit: the share of bankc steps whose torque "
+        "rotation and the attitude; thrust direction RMS: the angle between the desired and "
+        "the actual body z axis (the heading about it left out); torque at bank limit: the share of bankc steps whose torque "
         "lies on the bank's limit (the stand-in's rotor rows at the step's thrust, or its box), "
         "for SE3 the share of its torques *beyond* that limit; mixer clipped: the share of "
         "steps at which RotorPy's mixer had to clip a rotor speed (true X geometry); step CPU: "

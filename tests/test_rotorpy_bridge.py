@@ -324,7 +324,7 @@ def test_the_bridge_flies_a_short_hover(hover_bank):
     res, series = rb.run_case(quad_params, spec, loop)
     assert not res.diverged and res.exit == "TIMEOUT"
     assert res.duration_s == pytest.approx(0.6, abs=0.003)
-    assert res.position_rms_m < 1e-3 and res.max_tilt_deg < 0.5
+    assert res.position_rms_m < 1e-3 and res.max_tilt_deg < 0.5 and res.thrust_direction_rms_deg < 0.5
     assert res.statuses == {"OK": len(loop.log.t)} and res.controller_changes == 0
     # 250 Hz under a 500 Hz simulation: one step every 4 ms, the torque held in between
     assert np.allclose(np.diff(loop.log.t), 0.004, atol=1e-9)

@@ -694,6 +694,10 @@ class CaseResult:
     attitude_rms_deg : float
         RMS of the angle between the commanded rotation (SE3Control's R_d) and the
         attitude, deg.
+    thrust_direction_rms_deg : float
+        RMS of the angle between the desired body z axis R_d e3 and the body z axis, deg:
+        the part of the attitude error that moves the vehicle (the heading about it does
+        not).
     max_tilt_deg : float
         Largest angle of body z from the vertical, deg.
     at_bank_limit : float
@@ -734,6 +738,7 @@ class CaseResult:
     position_rms_m: float
     position_rms_settled_m: float
     attitude_rms_deg: float
+    thrust_direction_rms_deg: float
     max_tilt_deg: float
     at_bank_limit: float
     mixer_clipped: float
@@ -838,7 +843,7 @@ def run_case(quad_params: dict, trajectory: TrajectorySpec, controller, *, wind:
     if out is None:
         nan = float("nan")
         return (CaseResult(trajectory.name, name, None if wind is None else wind.seed, nan, nan, nan,
-                           nan, nan, nan, nan, -1, None, None, None, None, {}, exit_name, True, None,
+                           nan, nan, nan, nan, nan, -1, None, None, None, None, {}, exit_name, True, None,
                            None, wall), {})
     t, state, control, flat, exit_status = out[0], out[1], out[2], out[3], out[8]
     exit_name = exit_status.name if isinstance(exit_status, (ExitStatus, Stop)) else str(exit_status)
@@ -847,8 +852,11 @@ def run_case(quad_params: dict, trajectory: TrajectorySpec, controller, *, wind:
     t, xs, xd = t[finite], state["x"][finite], flat["x"][finite]
     qs, qd = state["q"][finite], control["cmd_q"][finite]
     pos_err = np.linalg.norm(xs - xd, axis=1)
-    att_err = np.degrees([rotation_angle(rotation_from_quat(a), rotation_from_quat(b))
-                          for a, b in zip(qd, qs)])
+    R_des = [rotation_from_quat(a) for a in qd]
+    R_act = [rotation_from_quat(b) for b in qs]
+    att_err = np.degrees([rotation_angle(a, b) for a, b in zip(R_des, R_act)])
+    b3_err = np.degrees([math.acos(max(-1.0, min(1.0, float(a[:, 2] @ b[:, 2]))))
+                         for a, b in zip(R_des, R_act)])
     tilt = np.degrees(np.arccos(np.clip(1.0 - 2.0 * (qs[:, 0] ** 2 + qs[:, 1] ** 2), -1.0, 1.0)))
     # RotorPy's mixer: rotor thrusts of the commanded (T, M), clipped to the speed limits
     TM = np.column_stack([control["cmd_thrust"], control["cmd_moment"]])[finite]
@@ -883,7 +891,8 @@ def run_case(quad_params: dict, trajectory: TrajectorySpec, controller, *, wind:
         duration_s=float(t[-1]), position_rms_m=float(np.sqrt(np.mean(pos_err**2))),
         position_rms_settled_m=(float(np.sqrt(np.mean(pos_err[t >= settle_s] ** 2)))
                                 if np.any(t >= settle_s) else float("nan")),
-        attitude_rms_deg=float(np.sqrt(np.mean(att_err**2))), max_tilt_deg=float(tilt.max()),
+        attitude_rms_deg=float(np.sqrt(np.mean(att_err**2))),
+        thrust_direction_rms_deg=float(np.sqrt(np.mean(b3_err**2))), max_tilt_deg=float(tilt.max()),
         at_bank_limit=at_limit, mixer_clipped=float(np.mean(clipped)), controller_changes=changes,
         step_cpu_us=step_cpu, step_wall_us=step_wall, position_cpu_us=position_cpu,
         iterations=iterations, statuses=statuses, exit=exit_name,
