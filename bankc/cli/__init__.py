@@ -19,12 +19,16 @@ from bankc.cli import export as _export  # noqa: F401,E402
 from bankc.cli import inspect as _inspect  # noqa: F401,E402
 from bankc.cli import sign as _sign  # noqa: F401,E402
 from bankc.cli import simulate as _simulate  # noqa: F401,E402
-from bankc.cli._app import app, track_stderr  # noqa: E402
+from bankc.cli._app import EXIT_INTERRUPTED, app, track_stderr  # noqa: E402
 
-__all__ = ["app", "main"]
+__all__ = ["app", "main", "EXIT_INTERRUPTED"]
 
 
 def main():
-    """Entry point of the ``bankc`` script and of ``python -m bankc``."""
+    """The command line in this process (the ``bankc`` script and ``python -m bankc`` go
+    through :func:`bankc.__main__.main`, which takes Ctrl-C before this module is imported)."""
+    from bankc import interrupts
+
+    interrupts.install_console()
     track_stderr()
     app()

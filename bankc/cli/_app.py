@@ -6,7 +6,10 @@
   go to stderr (INFO: stage lines and progress, the default; DEBUG with ``-v``; warnings
   and errors only with ``-q``). The library itself never configures logging.
 * Ctrl-C: the unfinished progress line is ended, one line ``bankc: interrupted`` goes to
-  stderr and the exit code is 130 (128 + SIGINT), whatever typer version is installed.
+  stderr and the exit code is 130 (128 + SIGINT), whatever typer version is installed. In
+  the ``bankc`` process the first Ctrl-C is raised inside the command (one that came while
+  the CLI was still importing is raised as the command starts) and any later one is
+  ignored: the shutdown it starts is bounded (:mod:`bankc.interrupts`).
 * Shell completion: typer's ``--install-completion`` / ``--show-completion``.
 """
 
@@ -65,10 +68,15 @@ class _Group(typer.core.TyperGroup):
     """The root command group: turns Ctrl-C inside any command into :func:`_interrupted`."""
 
     def invoke(self, ctx):
+        from bankc import interrupts
+
         try:
+            interrupts.take_interrupts()
             return super().invoke(ctx)
         except KeyboardInterrupt:
             raise _interrupted() from None
+        finally:
+            interrupts.command_done()
 
 
 class _StderrHandler(logging.Handler):

@@ -20,10 +20,12 @@ representatives and assignment as the full one.
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 
@@ -31,6 +33,7 @@ import numpy as np
 
 from bankc.compile.linearize import LinearModels
 from bankc.errors import ConfigError, NumericalError
+from bankc.interrupts import held_interrupts
 
 __all__ = ["GapMatrix", "GapMatrixOptions", "compute_gap_matrix", "gap_matrix_with", "Progress",
            "choose_pivots", "lower_bounds", "EXECUTORS", "PRUNE_MARGIN"]
@@ -130,18 +133,41 @@ class Progress:
 
 # worker state: set once per process by the initializer
 _SPEC = None
+#: Seconds between the parent's looks at a held Ctrl-C while it waits for blocks.
+_POLL = 0.05
+#: Seconds a terminated worker gets to exit before it is killed.
+_GRACE = 0.5
 
 
-def _init_worker(spec):
+def _init_worker(spec, parent: int):
     global _SPEC
     _SPEC = spec
-    # Ctrl-C reaches the whole process group: the parent cancels the pool, and a worker
-    # finishes its block quietly instead of printing a KeyboardInterrupt traceback
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # Ctrl-C reaches the whole process group: a worker ends at once, by the signal itself
+    # (no KeyboardInterrupt traceback, no block finished for nothing); the parent ends the pool
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    _end_with_parent(parent)
 
 
-def _pair_values_with(spec, pairs):
-    """[(i, j, gap, peak frequency)] of a block of pairs; spec = (symbols, systems, dt, metric, solver)."""
+def _end_with_parent(parent: int) -> None:
+    """Linux: the kernel sends this worker SIGTERM when its parent dies, however it dies
+    (SIGKILL included), so no worker outlives its build. A worker started by a fork
+    server (another parent) is left as it is."""
+    if not sys.platform.startswith("linux") or os.getppid() != parent:
+        return
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:  # the parent died before prctl took effect
+        os._exit(1)
+
+
+def _pair_values_with(spec, pairs, between=None):
+    """[(i, j, gap, peak frequency)] of a block of pairs; spec = (symbols, systems, dt, metric,
+    solver); ``between()`` is called after each pair (the parent's Ctrl-C check)."""
     from bankc import gap as gapmod
 
     symbols, systems, dt, metric, solver = spec
@@ -152,6 +178,8 @@ def _pair_values_with(spec, pairs):
             out.append((i, j, float(info.value), float(info.peak_frequency)))
         else:
             out.append((i, j, float(gapmod.gap(systems[i], systems[j], dt=dt)), float("nan")))
+        if between is not None:
+            between()
     return out
 
 
@@ -166,27 +194,87 @@ def dask_block(spec, pairs):
 
 @contextmanager
 def _local(spec, jobs: int):
-    """A runner over blocks with processes on this machine (``jobs`` <= 1: this process)."""
+    """A runner over blocks with processes on this machine (``jobs`` <= 1: this process).
+
+    Ctrl-C is held while the pool runs (:func:`bankc.interrupts.held_interrupts`): a
+    ``KeyboardInterrupt`` raised inside ``submit`` or inside the futures' lock handling
+    can leave blocks nobody cancels or a lock the pool's thread waits on forever, so the
+    parent takes it only between waits; then, and on any other error, :func:`_stop` ends
+    the workers at once instead of letting them finish their blocks.
+    """
     if jobs <= 1:
         def run(blocks):
             for blk in blocks:
                 yield _pair_values_with(spec, blk)
         yield run
         return
-    with ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker, initargs=(spec,)) as pool:
-        def run(blocks):
-            if len(blocks) <= 1:
-                for blk in blocks:
-                    yield _pair_values_with(spec, blk)
-                return
-            futures = [pool.submit(_pair_values, blk) for blk in blocks]
-            try:
-                for fut in as_completed(futures):
-                    yield fut.result()
-            finally:
-                for fut in futures:
-                    fut.cancel()
-        yield run
+    with held_interrupts() as held:
+        pool = ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker,
+                                   initargs=(spec, os.getpid()))
+        try:
+            yield _pool_runner(pool, spec, held)
+        except BaseException:
+            _stop(pool)
+            raise
+        pool.shutdown(wait=True)
+
+
+def _pool_runner(pool, spec, held):
+    def run(blocks):
+        if len(blocks) <= 1:  # one block: here, without starting the workers
+            for blk in blocks:
+                yield _pair_values_with(spec, blk, between=held.check)
+            return
+        futures = [pool.submit(_pair_values, blk) for blk in blocks]
+        try:
+            pending = set(futures)
+            while pending:
+                done, pending = wait(pending, timeout=_POLL, return_when=FIRST_COMPLETED)
+                held.check()
+                for fut in done:
+                    yield _block_result(fut, pool, held)
+        finally:
+            for fut in futures:
+                fut.cancel()
+    return run
+
+
+def _workers(pool) -> list:
+    """The pool's worker processes (``ProcessPoolExecutor._processes``, private but present
+    since Python 3.2; empty if a later Python drops it)."""
+    return list((getattr(pool, "_processes", None) or {}).values())
+
+
+def _block_result(fut, pool, held):
+    """The rows of a finished block; a pool broken because Ctrl-C killed a worker is the
+    interrupt it is (the same SIGINT is on its way to this process)."""
+    try:
+        return fut.result()
+    except BrokenProcessPool:
+        if any(p.exitcode == -signal.SIGINT for p in _workers(pool)):
+            held.interrupt()
+        raise
+
+
+def _stop(pool) -> None:
+    """End the pool now: pending blocks cancelled, the workers sent SIGTERM (a block in the
+    middle of a solve is abandoned), killed if still alive after :data:`_GRACE` s, joined.
+    A Ctrl-C meanwhile is held until the workers are gone."""
+    with held_interrupts():
+        procs = _workers(pool)
+        manager = getattr(pool, "_executor_manager_thread", None)
+        pool.shutdown(wait=False, cancel_futures=True)
+        for p in procs:
+            if p.exitcode is None:
+                p.terminate()
+        deadline = time.monotonic() + _GRACE
+        for p in procs:
+            p.join(max(0.0, deadline - time.monotonic()))
+            if p.exitcode is None:
+                p.kill()
+                p.join(_GRACE)
+        if manager is not None:  # it sees the workers gone and ends; the interpreter's exit joins it
+            manager.join(_GRACE)
 
 
 @contextmanager

@@ -12,8 +12,9 @@ Atomic replacement: the HDF5 file is built in memory (h5py's core driver, no bac
 store), then its bytes are written with ``os.write`` to a temporary file in the target
 folder, fsync'ed, moved over the target with ``os.replace``, and the folder fsync'ed. A
 failure at any point (a full disk, a file-size limit, an I/O error) raises ``OSError``,
-removes the temporary file and leaves the previous bank untouched. A replaced bank keeps
-its permission bits.
+removes the temporary file and leaves the previous bank untouched; so does a Ctrl-C that
+comes before the replacement (SIGINT is held while the file is written and taken just
+before ``os.replace``). A replaced bank keeps its permission bits.
 
 A writer killed outright (SIGKILL, power loss) cannot remove its temporary file
 ``.NAME.TAG.tmp`` (TAG: 8 hex digits, never a dot, so a temporary name belongs to exactly
@@ -38,6 +39,7 @@ import numpy as np
 
 from bankc import format as fmt
 from bankc.errors import BankcValueError, BankWriteError, ConfigError
+from bankc.interrupts import held_interrupts
 
 __all__ = ["write_bank", "write_image", "bank_values", "check_output", "is_bank_file", "temp_file_target",
            "remove_stale_temp_files", "STALE_AGE"]
@@ -450,28 +452,30 @@ def write_image(path, data: bytes, *, force: bool = False) -> Path:
     target = check_output(path, force=force)
     folder = _folder(target)
     remove_stale_temp_files(target)
-    lock = _lock_folder(folder, "shared")  # the mark of a live writer, until the replace
-    tmp = None
-    try:
-        fd, tmp = _create_temp(folder, target.name)
+    with held_interrupts() as held:  # a Ctrl-C cannot fall between creating and removing the temp file
+        lock = _lock_folder(folder, "shared")  # the mark of a live writer, until the replace
+        tmp = None
         try:
-            os.fchmod(fd, _new_mode(target))
-            _write_all(fd, data)
-        finally:
-            os.close(fd)
-        check_output(target, force=force)  # the target may have changed while this wrote
-        os.replace(tmp, target)
-    except BaseException as exc:
-        if tmp is not None:
+            fd, tmp = _create_temp(folder, target.name)
             try:
-                os.unlink(tmp)
-            except FileNotFoundError:
-                pass
-        if isinstance(exc, OSError) and not isinstance(exc, BankWriteError):
-            raise BankWriteError(exc.errno, exc.strerror or str(exc), os.fspath(target)) from exc
-        raise
-    finally:
-        if lock is not None:
-            os.close(lock)
-    _fsync_folder(folder)
+                os.fchmod(fd, _new_mode(target))
+                _write_all(fd, data)
+            finally:
+                os.close(fd)
+            check_output(target, force=force)  # the target may have changed while this wrote
+            held.check()  # Ctrl-C while writing: the target stays as it was
+            os.replace(tmp, target)
+        except BaseException as exc:
+            if tmp is not None:
+                try:
+                    os.unlink(tmp)
+                except FileNotFoundError:
+                    pass
+            if isinstance(exc, OSError) and not isinstance(exc, BankWriteError):
+                raise BankWriteError(exc.errno, exc.strerror or str(exc), os.fspath(target)) from exc
+            raise
+        finally:
+            if lock is not None:
+                os.close(lock)
+        _fsync_folder(folder)
     return target
