@@ -179,6 +179,48 @@ def test_ctrl_c_during_a_build_ends_the_progress_line_and_exits_130(tmp_path):
     assert list(tmp_path.iterdir()) == []  # nothing written
 
 
+# ---- a closed pipe is not an error ----------------------------------------------------------
+
+def _into_closed_pipe(args, *, stderr_too=False, cwd=ROOT):
+    """Run ``python -m bankc ARGS`` with stdout (and with ``stderr_too`` stderr) a pipe whose
+    reader has gone before the first byte (``bankc ... | true``; ``| head -1`` closes it after
+    the first line, the same once bankc writes more than the pipe holds)."""
+    r, w = os.pipe()
+    os.close(r)
+    err = w if stderr_too else subprocess.PIPE
+    try:
+        proc = subprocess.run([sys.executable, "-m", "bankc", *map(str, args)], stdout=w, stderr=err,
+                              stdin=subprocess.DEVNULL, env=_env(), cwd=cwd, timeout=600)
+    finally:
+        os.close(w)
+    return proc.returncode, (proc.stderr or b"").decode()
+
+
+@pytest.mark.parametrize("args", [["inspect", "banks/paper.h5"], ["inspect", "banks/paper.h5", "--json"],
+                                  ["inspect", "banks/tuned.h5", "--validate"], ["--version"], ["build", "--help"],
+                                  ["diff", "banks/tuned.h5", "banks/tuned-odd.h5"]])
+def test_output_into_a_closed_pipe_ends_quietly_with_exit_0(args):
+    rc, err = _into_closed_pipe(args)
+    assert rc == 0 and err == "", err
+
+
+def test_a_closed_pipe_does_not_hide_a_failure():
+    rc, err = _into_closed_pipe(["inspect", "no-such-bank.h5"])
+    assert rc == 2 and err.startswith("error:") and "Traceback" not in err, err
+
+
+def test_a_build_into_closed_pipes_still_writes_its_bank(tmp_path):
+    """Progress and stage lines to a closed stderr, the table to a closed stdout: the build is
+    not cut short; the bank is written and verifies."""
+    from bankc.runtime import load_bank
+
+    (tmp_path / "tiny.toml").write_text(TINY)
+    rc, _ = _into_closed_pipe(["build", tmp_path / "tiny.toml", "-o", tmp_path / "b.h5", "--jobs", "1"],
+                              stderr_too=True, cwd=tmp_path)
+    assert rc == 0
+    assert load_bank(tmp_path / "b.h5").content_digest
+
+
 # ---- help text: paragraphs reflow, nothing is cut mid-sentence ----------------------------
 
 def _norm(text: str) -> str:

@@ -574,6 +574,28 @@ def test_missing_corrupt_or_foreign_file_is_one_line_exit_2(bank, tmp_path):
     assert "not an HDF5 file" in _one_line_error(_invoke("diff", text, bank))
 
 
+@pytest.mark.parametrize("kind", ["foreign HDF5", "text", "empty", "directory", "missing"])
+@pytest.mark.parametrize("validate", [[], ["--validate"], ["--validate", "--json"]])
+def test_a_file_that_is_not_a_bank_is_one_line_saying_so(tmp_path, kind, validate):
+    """Plain, with --validate (which checks a bank against the schema: a foreign HDF5 file
+    failed 63 schema rules, one line each) and with --json."""
+    path = tmp_path / "notabank.h5"
+    if kind == "foreign HDF5":
+        with h5py.File(path, "w") as f:
+            f["x"] = np.arange(4)
+    elif kind == "text":
+        path.write_text("not a bank\n")
+    elif kind == "empty":
+        path.write_bytes(b"")
+    elif kind == "directory":
+        path.mkdir()
+    res = _invoke("inspect", path, *validate)
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Traceback" not in res.output, res.output
+    assert ("no such file" if kind == "missing" else "not a bankc bank") in lines[0], lines[0]
+
+
 # --- plots ----------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("which", ["bank", "list_bank", "circle_bank"])

@@ -19,7 +19,7 @@ from bankc.cli import export as _export  # noqa: F401,E402
 from bankc.cli import inspect as _inspect  # noqa: F401,E402
 from bankc.cli import sign as _sign  # noqa: F401,E402
 from bankc.cli import simulate as _simulate  # noqa: F401,E402
-from bankc.cli._app import EXIT_INTERRUPTED, app, track_stderr  # noqa: E402
+from bankc.cli._app import EXIT_INTERRUPTED, app, wrap_streams  # noqa: E402
 
 __all__ = ["app", "main", "EXIT_INTERRUPTED"]
 
@@ -30,5 +30,5 @@ def main():
     from bankc import interrupts
 
     interrupts.install_console()
-    track_stderr()
+    wrap_streams()
     app()

@@ -10,12 +10,17 @@
   the ``bankc`` process the first Ctrl-C is raised inside the command (one that came while
   the CLI was still importing is raised as the command starts) and any later one is
   ignored: the shutdown it starts is bounded (:mod:`bankc.interrupts`).
+* A closed pipe: output into a pipe whose reader has gone (``bankc inspect BANK | head -1``,
+  ``bankc build 2>&1 | head``) is dropped and the command goes on: it finishes its work (a
+  build still writes its bank) and exits with its own code, 0 when it succeeded, quietly
+  (no ``BrokenPipeError``; exit 1 stays the numerical failures').
 * Shell completion: typer's ``--install-completion`` / ``--show-completion``.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import sys
 
 import typer
@@ -29,11 +34,15 @@ EXIT_INTERRUPTED = 130
 log = logging.getLogger("bankc")
 
 
-class _LineTracker:
-    """sys.stderr as seen by bankc's CLI, remembering whether a line was left open.
+class _Stream:
+    """sys.stdout or sys.stderr as seen by bankc's CLI.
 
-    Progress lines on a terminal end in ``\\r``; after Ctrl-C the message must start on a
-    new line. Everything else is delegated to the wrapped stream.
+    A reader that has gone (``bankc inspect BANK | head -1``, ``bankc build 2>&1 | head``)
+    is no failure and does not stop the command: what it would have read is dropped
+    (:func:`_drop_closed`), the command finishes and exits with its own code. On stderr the
+    stream also remembers whether a line was left open: progress lines on a terminal end in
+    ``\\r``, and after Ctrl-C the message must start on a new line. Everything else is
+    delegated to the wrapped stream.
     """
 
     def __init__(self, inner):
@@ -43,16 +52,44 @@ class _LineTracker:
     def write(self, text):
         if text:
             self.line_open = not text.endswith("\n")
-        return self._inner.write(text)
+        try:
+            return self._inner.write(text)
+        except BrokenPipeError:
+            _drop_closed(self._inner)
+            return len(text)
+
+    def flush(self):
+        try:
+            self._inner.flush()
+        except BrokenPipeError:
+            _drop_closed(self._inner)
 
     def __getattr__(self, name):
         return getattr(self._inner, name)
 
 
-def track_stderr() -> None:
-    """Wrap sys.stderr in a :class:`_LineTracker` (once); the console entry points call it."""
-    if not isinstance(sys.stderr, _LineTracker):
-        sys.stderr = _LineTracker(sys.stderr)
+def wrap_streams() -> None:
+    """Wrap sys.stdout and sys.stderr in a :class:`_Stream` (once); the console entry points
+    call it."""
+    for name in ("stdout", "stderr"):
+        stream = getattr(sys, name)
+        if stream is not None and not isinstance(stream, _Stream):
+            setattr(sys, name, _Stream(stream))
+
+
+def _drop_closed(stream) -> None:
+    """Point the file descriptor of ``stream``, whose reader has gone, at /dev/null: what is
+    still buffered and anything written later go nowhere, and no flush fails (the
+    interpreter's last one included, which would print an error and exit 120)."""
+    try:
+        fd = stream.fileno()
+    except (AttributeError, OSError, ValueError):
+        return
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, fd)
+    finally:
+        os.close(null)
 
 
 def _interrupted() -> typer.Exit:
@@ -80,7 +117,7 @@ class _Group(typer.core.TyperGroup):
 
 
 class _StderrHandler(logging.Handler):
-    """Writes each record to the current sys.stderr (which CliRunner and track_stderr swap)."""
+    """Writes each record to the current sys.stderr (which CliRunner and wrap_streams swap)."""
 
     def emit(self, record: logging.LogRecord) -> None:
         try:

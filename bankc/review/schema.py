@@ -169,6 +169,8 @@ def validate(path, schema=None) -> Validation:
         manifest = fmt.manifest(file) if os.path.isfile(file) else None
     except (OSError, KeyError, ValueError, RuntimeError, TypeError):
         manifest = None  # not a readable HDF5 file: load_bank names the reason below
+    if manifest is not None and manifest["root_attributes"].get(fmt.ATTR_FORMAT) != fmt.FORMAT_NAME:
+        manifest = None  # not a bankc bank: one problem, load_bank's, not one per schema rule
     if manifest is not None:
         problems = _schema_problems(doc, manifest)
         if problems:

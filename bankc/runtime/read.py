@@ -239,13 +239,14 @@ def _preflight(file: str, h5py) -> None:
     if not os.path.exists(file):
         raise BankNotFoundError(file, "no such file")
     if not os.path.isfile(file):
-        raise BankNotHDF5Error(file, "not a regular file")
+        raise BankNotHDF5Error(file, "not a bankc bank: not a regular file"
+                               + (" (a directory)" if os.path.isdir(file) else ""))
     try:
         is_h5 = h5py.is_hdf5(file)
     except OSError as exc:
         raise BankCorruptError(file, f"cannot be read: {exc}") from None
     if not is_h5:
-        raise BankNotHDF5Error(file, "not an HDF5 file (no HDF5 signature)")
+        raise BankNotHDF5Error(file, "not a bankc bank: not an HDF5 file (no HDF5 signature)")
     try:
         check_global_heaps(file)
     except OSError as exc:
