@@ -14,6 +14,7 @@ Tree::
     +-- ConfigError(ValueError)           a build config field is invalid (names the field path)
     +-- NumericalError(RuntimeError)      a solver or factorization failed offline
     +-- BankWriteError(OSError)           a bank file could not be written (disk full, size limit)
+    +-- BankConflictError(RuntimeError)   another process changed the bank while this one wrote it
     +-- BankError(OSError)                a bank file cannot be trusted (names the file and key)
         +-- BankNotFoundError
         +-- BankNotHDF5Error
@@ -21,7 +22,7 @@ Tree::
         +-- BankFormatError                not a bankc bank, or a required element missing/wrong
         +-- BankVersionError               unsupported major version
         +-- BankHostileError               links, virtual datasets, unknown filters, absurd shapes
-        +-- BankSignatureError             no valid signature by a trusted key (load_bank(trust=))
+        +-- BankSignatureError             a broken signature, or none by a trusted key (trust=)
 
 The runtime never raises mid-flight; it reports a :class:`Status` instead.
 """
@@ -40,6 +41,7 @@ __all__ = [
     "ConfigError",
     "NumericalError",
     "BankWriteError",
+    "BankConflictError",
     "BankError",
     "BankNotFoundError",
     "BankNotHDF5Error",
@@ -103,6 +105,11 @@ class BankWriteError(BankcError, OSError):
     ``strerror`` are the failed call's, ``filename`` the target."""
 
 
+class BankConflictError(BankcError, RuntimeError):
+    """Another process changed the bank file while this one read or wrote it (two ``bankc
+    sign`` of one file at once, a rebuild meanwhile); the message says what is there now."""
+
+
 class BankError(BankcError, OSError):
     """A bank file cannot be loaded or trusted.
 
@@ -153,8 +160,9 @@ class BankHostileError(BankError):
 
 
 class BankSignatureError(BankError):
-    """``load_bank(path, trust=...)``: the bank carries no signature, an unknown signature
-    algorithm, or a signature that no trusted key verifies."""
+    """The bank's signature does not hold (edited after signing, malformed, a degenerate key,
+    an HDF5 user block: refused whatever ``trust`` says), is of the first form (signature-1), or (with
+    ``load_bank(path, trust=...)``) is missing or by a key not trusted."""
 
 
 class Status(enum.IntEnum):

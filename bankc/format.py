@@ -25,6 +25,9 @@ Integrity
   checks each chunk on read; scalars and strings are covered by the digest.
 * Every dataset carries a ``units`` attribute (:attr:`Item.units`); physical
   scalars are therefore datasets, not attributes.
+* A signed bank (``bankc sign``) carries the root attributes :data:`SIGNATURE_ATTRS`, outside
+  the digest; the signature signs :func:`signed_message`: the digest, the root attributes
+  and the provenance outside the digest.
 """
 
 from __future__ import annotations
@@ -47,24 +50,64 @@ ATTR_DIGEST = "content_digest"
 ATTR_DIGEST_ALGO = "content_digest_algorithm"
 ATTR_DIGEST_ITEMS = "content_digest_items"
 DIGEST_ALGO = "sha256-bankc-canonical-1"
-#: Root attributes of a signed bank (``bankc sign``); outside the digest, which they sign.
+#: Root attributes of a signed bank (``bankc sign``), outside the digest: the algorithm, the
+#: signature (base64 of 64 bytes), the signer's public key (base64 of its 32 raw bytes) and
+#: its fingerprint (:func:`bankc.runtime.trust.fingerprint`, a name for people).
 ATTR_SIGNATURE = "signature"
 ATTR_SIGNATURE_ALGO = "signature_algorithm"
 ATTR_SIGNATURE_KEY = "signature_key"
-SIGNATURE_ATTRS = (ATTR_SIGNATURE, ATTR_SIGNATURE_ALGO, ATTR_SIGNATURE_KEY)
+ATTR_SIGNATURE_PUBLIC_KEY = "signature_public_key"
+SIGNATURE_ATTRS = (ATTR_SIGNATURE, ATTR_SIGNATURE_ALGO, ATTR_SIGNATURE_KEY, ATTR_SIGNATURE_PUBLIC_KEY)
 SIGNATURE_ALGO = "ed25519"
+#: First line of the signed message; the first form, "bankc-bank-signature-1" (the content
+#: digest alone, no public key in the bank), which this bankc refuses: re-sign such a bank.
+SIGNATURE_FORM = "bankc-bank-signature-2"
+#: Root attributes a signature covers, in the order of :func:`signed_message`: its own
+#: algorithm and key, and every root attribute that says how to read the bank.
+SIGNED_ROOT_ATTRS = (ATTR_SIGNATURE_ALGO, ATTR_SIGNATURE_PUBLIC_KEY, ATTR_SIGNATURE_KEY, ATTR_FORMAT,
+                     ATTR_VERSION, ATTR_DIGEST_ALGO, ATTR_DIGEST, ATTR_DIGEST_ITEMS)
+#: The group whose attributes outside the content digest a signature covers as well: the
+#: build date and library versions (every non-digested element of the layout lies there,
+#: and so would one a newer minor version adds).
+SIGNED_GROUP = "/provenance"
 
 
-def signed_message(content_digest: str) -> bytes:
-    """The bytes an ed25519 bank signature signs: a context line, the format name, the digest
-    algorithm and the content digest (hex), one per line, UTF-8.
+def _signed_text(value) -> str:
+    """One value of the signed message as JSON text: a string, a list of strings, null, or
+    (anything else) the SHA-256 of its canonical bytes."""
+    if isinstance(value, bytes):
+        value = value.decode("utf-8", "replace")
+    if isinstance(value, np.ndarray) and value.dtype.kind in "OSU" and value.ndim == 1:
+        value = [x.decode("utf-8", "replace") if isinstance(x, bytes) else str(x) for x in value]
+    if value is None or isinstance(value, str) or (isinstance(value, list) and all(isinstance(x, str) for x in value)):
+        return json.dumps(value)
+    return json.dumps({"canonical_sha256": hashlib.sha256(_canon_bytes(value)).hexdigest()})
 
-    The digest covers every digested element (see Integrity above), so the signature does;
-    the non-digested provenance and the root attributes (``format_version`` included) are
-    not covered.
+
+def signed_message(root: dict, outside: dict) -> bytes:
+    """The bytes an ed25519 bank signature signs (UTF-8 lines).
+
+    :data:`SIGNATURE_FORM`, then ``/@NAME: VALUE`` for each of :data:`SIGNED_ROOT_ATTRS`
+    (VALUE JSON: a string, the list of digested items, or null when absent), then ``PATH:
+    VALUE`` for each attribute of :data:`SIGNED_GROUP` outside the content digest, sorted by
+    path. JSON text cannot hold a raw newline, so no value can forge a line. With the content
+    digest (which covers every digested element) the signature covers everything that
+    changes what a bank flies or how it is read: format name and version, the digest, its
+    algorithm and item list, and the provenance outside the digest. What it does not cover
+    is refused instead: a signed bank has no HDF5 user block.
+
+    Parameters
+    ----------
+    root : dict
+        Root attribute name -> value (text, or a 1-D array of text), as stored.
+    outside : dict
+        ``/provenance@name`` -> value, for the attributes of that group the digest does not list.
     """
-    return (f"bankc-bank-signature-1\nformat: {FORMAT_NAME}\n"
-            f"content_digest_algorithm: {DIGEST_ALGO}\ncontent_digest: {content_digest}\n").encode("utf-8")
+    lines = [SIGNATURE_FORM]
+    lines += [f"/@{name}: {_signed_text(root.get(name))}" for name in SIGNED_ROOT_ATTRS]
+    lines += [f"{path}: {_signed_text(outside[path])}" for path in sorted(outside)]
+    return ("\n".join(lines) + "\n").encode("utf-8")
+
 
 NX = 6  # states [roll, pitch, yaw, p, q, r]
 NU = 3  # inputs [tau_x, tau_y, tau_z]

@@ -7,7 +7,7 @@ C library does not run); 1 the footprint measurement's compile failed.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
+from typing import List, Optional
 
 import typer
 
@@ -25,6 +25,9 @@ def export_command(
                                        "moves | weights (default: the bank's)."),
     measure: bool = typer.Option(True, "--measure/--no-measure",
                                  help="Compile once to measure code, RAM and heap (needs a C compiler)."),
+    trust: Optional[List[Path]] = typer.Option(None, "--trust", "-t", help="Trusted ed25519 public key "
+                                               "(OpenSSH or PEM); repeat for several: the bank must be "
+                                               "signed by one of them."),
 ):
     """Write the C library of BANK: the step of bankc.runtime and its QP solver in C99, the bank
     as const data, nothing allocated, every symbol prefixed; prints the files and the RAM/flash
@@ -33,11 +36,13 @@ def export_command(
     from bankc.export import export_bank
     from bankc.export.build import CompileError
     from bankc.export.readme import footprint_lines
+    from bankc.runtime.read import load_bank
 
     try:
-        result = export_bank(bank, output, precision=precision, prefix=prefix, mode=mode,
+        loaded = load_bank(bank, trust=list(trust) if trust else None)  # --trust without cryptography: ImportError
+        result = export_bank(loaded, output, precision=precision, prefix=prefix, mode=mode,
                              measure=measure)
-    except (BankError, BankcValueError) as exc:
+    except (BankError, BankcValueError, ImportError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2)
     except CompileError as exc:

@@ -9,7 +9,7 @@ Exit codes: 0 ok; 1 a numerical failure (``--pair`` could not compute the gap);
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional, Tuple
+from typing import List, Optional, Tuple
 
 import typer
 
@@ -73,6 +73,7 @@ def _bank_lines(s: dict) -> list:
         f"bank        {s['file']}",
         f"format      {s['format']} {s['format_version']}   digest {s['content_digest']} "
         f"({s['content_digest_algorithm']})",
+        f"signature   {s['signature']['text']}",
         f"built       {pv['created_utc']} by bankc {pv['bankc_version']} (numpy {pv['numpy_version']}, "
         f"h5py {pv['h5py_version']}, HDF5 {pv['hdf5_version']})",
         f"config      sha256 {pv['config_sha256']}",
@@ -173,20 +174,26 @@ def inspect_command(
                                        help="The K cross-cluster pairs closest to the threshold."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary (and any section asked for) "
                                  "as one JSON object on stdout."),
+    trust: Optional[List[Path]] = typer.Option(None, "--trust", "-t", help="Trusted ed25519 public key "
+                                               "(OpenSSH or PEM); repeat for several: the bank must be "
+                                               "signed by one of them."),
 ):
-    """Review a bank: summary, health, validation, figures, pair and near-threshold queries.
+    """Review a bank: summary, signature, health, validation, figures, pair and near-threshold queries.
 
-    Without options, prints the summary. Each option prints its own section instead;
-    with --json, one object: the summary plus "validation", "pair", "near", "figures".
-    Exit codes: 0 ok; 1 the gap of --pair failed to compute; 2 missing, corrupt or
-    foreign bank, failed --validate, or bad option.
+    Without options, prints the summary (its signature line: unsigned; signed and verified
+    by a trusted key; or signed, intact, not verified without --trust; a broken signature
+    is refused). Each option prints its own section instead; with --json, one object: the
+    summary plus "validation", "pair", "near", "figures". Exit codes: 0 ok; 1 the gap of
+    --pair failed to compute; 2 missing, corrupt or foreign bank, a broken signature or
+    none by a --trust key, failed --validate, or bad option.
     """
     from bankc import review as rv
 
     if near is not None and near < 1:
         _fail(f"--near: K must be >= 1, got {near}")
-    checked = _validated(bank, as_json) if validate else None
-    view = checked.view if checked is not None else _opened(bank)
+    keys = list(trust) if trust else None
+    checked = _validated(bank, as_json, keys) if validate else None
+    view = checked.view if checked is not None else _opened(bank, keys)
     out = _sections(view, pair, near, plot)
     if as_json:
         obj = rv.summary(view)
@@ -200,22 +207,30 @@ def inspect_command(
         _sections_text(bank, view, checked, out, plot)
 
 
-def _opened(bank: Path):
+def _opened(bank: Path, trust):
     """The bank for review; exit 2 with one line if it does not load."""
     from bankc import review as rv
-    from bankc.errors import BankError
+    from bankc.errors import BankcValueError, BankError
 
     try:
-        return rv.open_bank(bank)
-    except BankError as exc:
+        return rv.open_bank(bank, trust)
+    except ImportError as exc:
+        _fail(str(exc))
+    except (BankError, BankcValueError) as exc:
         _fail(str(exc))
 
 
-def _validated(bank: Path, as_json: bool):
+def _validated(bank: Path, as_json: bool, trust):
     """The validation of a valid bank; for an invalid one, print the problems and exit 2."""
     from bankc import review as rv
+    from bankc.errors import BankcValueError
 
-    checked = rv.validate(bank)
+    try:
+        checked = rv.validate(bank, trust=trust)
+    except ImportError as exc:
+        _fail(str(exc))
+    except BankcValueError as exc:  # an unusable --trust key
+        _fail(str(exc))
     if not checked.ok:
         first = checked.problems[0]
         if as_json:
@@ -255,7 +270,8 @@ def _sections(view, pair, near, plot) -> dict:
 def _sections_text(bank: Path, view, checked, out: dict, plot) -> None:
     if checked is not None:
         typer.echo(f"valid: {bank} (format {view.root['format']} {view.root['format_version']}; "
-                   f"layout of {checked.schema}, checksums, content digest and review data checked)")
+                   f"layout of {checked.schema}, checksums, content digest and review data checked; "
+                   f"{view.signature.describe()})")
         for w in checked.warnings:
             _warn(w)
     if "pair" in out:

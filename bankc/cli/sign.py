@@ -2,7 +2,8 @@
 
 Exit codes: 0 done; 2 bad input (a bank that does not load, an unusable key, an output
 path refused, no valid signature by a trusted key, ``cryptography`` not installed); 1 the
-signed bank could not be written.
+signed bank could not be written, or another process changed the bank meanwhile (a
+concurrent ``bankc sign``: the message says so).
 """
 
 from __future__ import annotations
@@ -47,15 +48,24 @@ def sign_command(
     output: Optional[Path] = typer.Option(None, "-o", "--output", help="Write the signed bank here "
                                           "(default: replace BANK)."),
 ):
-    """Sign BANK's content digest with an ed25519 key; load_bank(path, trust=PUBLIC_KEY) then
-    refuses any bank that key did not sign (or that changed after signing)."""
+    """Sign BANK with an ed25519 key: content digest, format version and provenance. Every
+    reader then refuses the bank if any of them changes, and load_bank(path, trust=PUBLIC_KEY)
+    refuses any bank that key did not sign."""
     from bankc.compile.sign import sign_bank
-    from bankc.errors import BankcValueError, BankError, BankWriteError, ConfigError
+    from bankc.errors import (
+        BankConflictError,
+        BankcValueError,
+        BankError,
+        BankWriteError,
+        ConfigError,
+    )
 
     try:
         res = sign_bank(bank, key, output)
     except ImportError as exc:
         _fail(str(exc))
+    except BankConflictError as exc:
+        _fail(str(exc), 1)
     except (BankError, BankcValueError) as exc:
         _fail(str(exc))
     except ConfigError as exc:
@@ -75,13 +85,13 @@ def verify_command(
     """Load BANK as the flight runtime does with trusted keys: exit 0 if one of them signed it
     and it loads, else exit 2 with one line naming the reason."""
     from bankc.errors import BankcValueError, BankError
-    from bankc.runtime.read import load_bank
+    from bankc.runtime.read import load_bank_signed
 
     try:
-        b = load_bank(bank, trust=list(trust))
+        b, sig = load_bank_signed(bank, trust=list(trust))
     except ImportError as exc:
         _fail(str(exc))
     except (BankError, BankcValueError) as exc:
         _fail(str(exc))
-    typer.echo(f"verified {bank}: signed by a trusted key ({len(trust)} given), loads; content digest "
-               f"{b.content_digest}")
+    typer.echo(f"verified {bank}: signed by the trusted key {sig.key} (of {len(trust)} given), loads; "
+               f"content digest {b.content_digest}")

@@ -18,7 +18,7 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import Optional
+from typing import List, Optional
 
 import numpy as np
 import typer
@@ -158,7 +158,7 @@ def parse_controllers(text: str) -> list:
 
 
 def simulate_bank(bank_path, scenario_key: str, keys, *, mode=None, lam=None, duration=None,
-                  progress: bool = False, workdir=None):
+                  progress: bool = False, workdir=None, trust=None):
     """:func:`bankc.sim.evaluate.evaluate_bank` for a ``--scenario`` key, with the progress
     line on stderr; returns (report, Results, controllers), ``report["scenario"]`` the key.
 
@@ -171,7 +171,8 @@ def simulate_bank(bank_path, scenario_key: str, keys, *, mode=None, lam=None, du
     tty = sys.stderr.isatty()
     wrap = (lambda c, i, n, duration: _Progress(c, i, n, duration, tty)) if progress else None
     report, results, controllers = evaluate_bank(bank_path, SCENARIOS[scenario_key], keys, mode=mode,
-                                                 lam=lam, duration=duration, wrap=wrap, workdir=workdir)
+                                                 lam=lam, duration=duration, wrap=wrap, workdir=workdir,
+                                                 trust=trust)
     report["scenario"] = scenario_key
     return report, results, controllers
 
@@ -234,6 +235,9 @@ def simulate_command(
     plot: Optional[Path] = typer.Option(None, help="Write the figures (PNG) into this folder."),
     as_json: bool = typer.Option(False, "--json", help="Print the report as one JSON object."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress and no table."),
+    trust: Optional[List[Path]] = typer.Option(None, "--trust", "-t", help="Trusted ed25519 public key "
+                                               "(OpenSSH or PEM); repeat for several: the bank must be "
+                                               "signed by one of them."),
 ):
     """Closed-loop evaluation: Table I of the paper and more, for a bank and the baselines.
 
@@ -242,13 +246,15 @@ def simulate_command(
     and rotor-limit rows; LMPC is the flight runtime on a one-point bank built from the same config at
     exact hover. Exit codes: 0 ok; 1 numerical failure; 2 bad option or bank, missing extra.
     """
-    from bankc.errors import BankError, NumericalError
+    from bankc.errors import BankcValueError, BankError, NumericalError
 
     keys, bank = _check_options(scenario, controllers, bank, mode, lam, duration, plot)
+    trusted = list(trust) if trust else None
     try:
-        report, results, _ = simulate_bank(bank, scenario, keys, mode=mode, lam=lam,
-                                           duration=duration, progress=not quiet and not as_json and progress_enabled())
-    except BankError as exc:
+        report, results, _ = simulate_bank(bank, scenario, keys, mode=mode, lam=lam, duration=duration,
+                                           progress=not quiet and not as_json and progress_enabled(),
+                                           trust=trusted)
+    except (BankError, BankcValueError, ImportError) as exc:  # ImportError: --trust without cryptography
         _fail(f"cannot use the bank: {exc}")
     except NumericalError as exc:
         _fail(f"numerical failure: {exc}", 1)
@@ -256,7 +262,7 @@ def simulate_command(
         from bankc.sim.evaluate import load_evaluation_bank, write_figures
 
         paths = write_figures(results, plot, f"sim-{Path(bank).stem}-{scenario}", title=Path(bank).name,
-                              rotors=load_evaluation_bank(bank).vehicle.rotors)
+                              rotors=load_evaluation_bank(bank, trusted).vehicle.rotors)
         report["figures"] = [str(p) for p in paths]
     if as_json:
         from bankc.sim.evaluate import to_jsonable

@@ -446,9 +446,11 @@ def write_bank(path, vals: dict, *, force: bool = False) -> Path:
     return write_image(target, _bank_image(vals), force=force)  # in memory: a failure there leaves no file
 
 
-def write_image(path, data: bytes, *, force: bool = False) -> Path:
+def write_image(path, data: bytes, *, force: bool = False, before_replace=None) -> Path:
     """Write the bytes of a bank file atomically (as :func:`write_bank`, which calls it; also
-    ``bankc sign``). Checks, raises and returns as :func:`write_bank`."""
+    ``bankc sign``). Checks, raises and returns as :func:`write_bank`; ``before_replace()``,
+    if given, is called just before the replacement (what it raises leaves the target
+    untouched and the temporary file removed)."""
     target = check_output(path, force=force)
     folder = _folder(target)
     remove_stale_temp_files(target)
@@ -463,6 +465,8 @@ def write_image(path, data: bytes, *, force: bool = False) -> Path:
             finally:
                 os.close(fd)
             check_output(target, force=force)  # the target may have changed while this wrote
+            if before_replace is not None:
+                before_replace()
             held.check()  # Ctrl-C while writing: the target stays as it was
             os.replace(tmp, target)
         except BaseException as exc:

@@ -28,9 +28,10 @@ import numpy as np
 
 from bankc.errors import BankcTypeError, Status
 from bankc.format import NU, NX
-from bankc.runtime.bank import SWITCHING_MODES, Bank
-from bankc.runtime.controller import MMPC, StepResult, _as_bank
 from bankc.runtime.activeset import ACTIVESET_STATUS
+from bankc.runtime.bank import SWITCHING_MODES, Bank
+from bankc.runtime.controller import MMPC, StepResult
+from bankc.runtime.read import as_bank
 from bankc.runtime.workspace import Settings, check_options
 
 __all__ = ["CMMPC", "SETTINGS", "InitError", "compiled_module"]
@@ -200,6 +201,8 @@ class CMMPC(MMPC):
     precision : {"double", "single"}
     fault_injection : bool
         Build with ``BKC_FAULT_INJECTION`` (tests): :meth:`inject_fault` works.
+    trust : optional
+        As for :class:`bankc.runtime.MMPC`.
 
     Raises
     ------
@@ -212,10 +215,10 @@ class CMMPC(MMPC):
     def __init__(self, bank, *, solver: str = "bankc", lam: float | None = None,
                  mode: str | None = None, hysteresis: float | None = None,
                  solver_settings: dict | None = None, backend: str = "c",
-                 precision: str = "double", fault_injection: bool = False):
+                 precision: str = "double", fault_injection: bool = False, trust=None):
         from bankc.export.library import export_mode
 
-        self.bank = bank = _as_bank(bank)
+        self.bank = bank = as_bank(bank, trust)
         if solver != "bankc":
             raise ValueError(f"the C backend runs bankc's solver only, got solver {solver!r}")
         lam, mode, hysteresis = check_options(bank, lam, mode, hysteresis)

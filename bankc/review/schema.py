@@ -137,7 +137,7 @@ def _locate(where: list, missing: bool, manifest: dict) -> tuple:
     return key, field, value, entry
 
 
-def validate(path, schema=None) -> Validation:
+def validate(path, schema=None, trust=None) -> Validation:
     """Check a bank against the schema, its checksums, its digest and itself.
 
     In order: the :func:`bankc.format.manifest` of the file (its structure, no data) must
@@ -155,6 +155,8 @@ def validate(path, schema=None) -> Validation:
     schema : str or os.PathLike, optional
         Schema file (default :func:`schema_path`, else the built-in
         :func:`bankc.format.json_schema`).
+    trust : optional
+        Trusted public keys, as :func:`bankc.runtime.read.load_bank`'s ``trust``.
 
     Returns
     -------
@@ -176,7 +178,7 @@ def validate(path, schema=None) -> Validation:
         if problems:
             return Validation(file, label, problems)
     try:
-        view = open_bank(file)
+        view = open_bank(file, trust)
     except BankError as exc:
         return Validation(file, label, [Problem(exc.key, exc.message)])
     problems, notes = review(view)

@@ -31,7 +31,8 @@ def summary(view: BankView) -> dict:
     -------
     dict
         JSON-serializable. Keys: ``file``, ``format``, ``format_version``, ``content_digest``,
-        ``content_digest_algorithm``, ``provenance`` (bankc/numpy/h5py/hdf5 versions,
+        ``content_digest_algorithm``, ``signature`` (``state``: unsigned, verified or
+        unverified, ``key``: the signing key's fingerprint), ``provenance`` (bankc/numpy/h5py/hdf5 versions,
         ``created_utc``, ``config_sha256``), ``vehicle`` (SI units in the key names),
         ``envelope`` (kind, ranges and axes in deg, ``roll_periodic``), ``sample_time_s``,
         ``M``, ``M_reduced``, ``metric``, ``solver``, ``threshold``, ``method``,
@@ -53,6 +54,7 @@ def summary(view: BankView) -> dict:
         **{key: view.root[attr] for key, attr in (
             ("format", fmt.ATTR_FORMAT), ("format_version", fmt.ATTR_VERSION),
             ("content_digest", fmt.ATTR_DIGEST), ("content_digest_algorithm", fmt.ATTR_DIGEST_ALGO))},
+        "signature": _signature(view),
         "provenance": {k: v.get(f"/provenance@{k}") for k in _PROVENANCE},
         "vehicle": {key: np.asarray(v[f"/vehicle/{name}"], dtype=float).tolist() for key, name in _VEHICLE},
         "envelope": _envelope(view),
@@ -63,6 +65,13 @@ def summary(view: BankView) -> dict:
         "problems": [[p.key, p.message] for p in problems],
         "warnings": notes,
     }
+
+
+def _signature(view: BankView) -> dict:
+    sig = view.signature
+    if sig is None:
+        return {"state": "unknown", "key": None, "text": "not checked"}
+    return {"state": sig.state, "key": sig.key, "text": sig.describe()}
 
 
 def _envelope(view: BankView) -> dict:

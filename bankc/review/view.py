@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from bankc import format as fmt
-from bankc.runtime.read import Bank, BankVersionWarning, load_bank
+from bankc.runtime.read import Bank, BankVersionWarning, load_bank_signed
 
 __all__ = ["BankView", "open_bank", "to_json"]
 
@@ -43,6 +43,9 @@ class BankView:
         What the reader warned about (a newer minor format version).
     unknown : tuple of str
         HDF5 paths (``/g/d`` or ``/g@a``) the file holds but the layout does not define.
+    signature : bankc.runtime.trust.Signature or None
+        Unsigned, signed and verified by a trusted key, or signed and intact (no trusted key
+        given); a broken signature never gets this far (``load_bank`` refuses it).
     """
 
     file: str
@@ -51,6 +54,7 @@ class BankView:
     root: dict
     notices: tuple = ()
     unknown: tuple = ()
+    signature: object = None
 
     @property
     def n_scenarios(self) -> int:
@@ -159,13 +163,15 @@ def _text(v):
     return v.decode("utf-8", "replace") if isinstance(v, bytes) else v
 
 
-def open_bank(path) -> BankView:
+def open_bank(path, trust=None) -> BankView:
     """Load, verify and read a bank for review.
 
     Parameters
     ----------
     path : str or os.PathLike
         The bank file.
+    trust : optional
+        Trusted public keys, as :func:`bankc.runtime.read.load_bank`'s ``trust``.
 
     Returns
     -------
@@ -181,7 +187,7 @@ def open_bank(path) -> BankView:
     file = os.fspath(path)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", BankVersionWarning)
-        bank = load_bank(file)
+        bank, signature = load_bank_signed(file, trust=trust)
     notices = []
     for w in caught:
         if issubclass(w.category, BankVersionWarning):
@@ -190,7 +196,7 @@ def open_bank(path) -> BankView:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     values = {k: v for k, v in bank.values.items() if not k.startswith("/@")}
     root = {k: _text(bank.values.get(f"/@{k}")) for k in _ROOT_ATTRS}
-    return BankView(file, bank, values, root, tuple(notices), bank.unknown)
+    return BankView(file, bank, values, root, tuple(notices), bank.unknown, signature)
 
 
 def to_json(obj) -> str:

@@ -1,5 +1,6 @@
 """bankc.runtime: the flight side. Imports numpy and h5py only (DAQP or Clarabel when chosen
-as the QP backend, cryptography when ``load_bank(path, trust=...)`` checks a signature).
+as the QP backend, cryptography when a signed bank or ``load_bank(path, trust=...)`` checks a
+signature).
 
 The chain, one module per stage::
 
@@ -7,7 +8,8 @@ The chain, one module per stage::
                                                    checksums, digest; read-only arrays
       hdf5.py        hostile structure refused before any data is read
       bank.py        the Bank type; checks.py: what its content must mean, size caps
-      trust.py       ed25519 signatures of the content digest (load_bank(trust=...))
+      trust.py       ed25519 signatures: a broken one refused always, trust= the signers
+      ed25519.py     degenerate (small-order, off-subgroup) public keys refused
     selector.py    (roll, pitch) -> controller     nearest operating point, O(1) on a grid,
                                                    optional hysteresis, envelope flag
     softswitch.py  switch -> stage weights         alpha/beta schedule of section III-D,

@@ -48,7 +48,6 @@ solved QP (rows violated at most by the solver's tolerance) changes u by that to
 from __future__ import annotations
 
 import math
-import os
 from typing import NamedTuple
 
 import numpy as np
@@ -57,7 +56,7 @@ from bankc.errors import BankcTypeError, ShapeError, Status
 from bankc.format import NU, NX
 from bankc.quadrotor import wrap_angle
 from bankc.runtime.bank import Bank
-from bankc.runtime.read import load_bank
+from bankc.runtime.read import as_bank
 from bankc.runtime.selector import Selector
 from bankc.runtime.softswitch import FirstMoveSwitch, SoftSwitch
 from bankc.runtime.workspace import (
@@ -158,6 +157,9 @@ class MMPC:
         compiler; see :class:`bankc.export.cbackend.CMMPC`). Backends other than
         ``"python"`` are found through the entry-point group ``bankc.backends`` (the full
         distribution registers ``"c"``), so the flight runtime imports no code generator.
+    trust : optional
+        With a path: the trusted public keys the bank must be signed by, as
+        :func:`load_bank`'s ``trust`` (refused with a Bank already loaded).
 
     Notes
     -----
@@ -187,10 +189,10 @@ class MMPC:
 
     def __init__(self, bank, *, solver: str = "bankc", lam: float | None = None,
                  mode: str | None = None, hysteresis: float | None = None,
-                 solver_settings: dict | None = None, backend: str = "python"):
+                 solver_settings: dict | None = None, backend: str = "python", trust=None):
         if backend != "python":
             raise ValueError(f"backend {backend!r} is MMPC's only (LMPC and subclasses run in Python)")
-        self.bank = bank = _as_bank(bank)
+        self.bank = bank = as_bank(bank, trust)
         lam, mode, hysteresis = check_options(bank, lam, mode, hysteresis)
         self.settings = st = Settings.of(bank, solver=solver, lam=lam, mode=mode, hysteresis=hysteresis)
         self._selector = Selector(bank, hysteresis)
@@ -486,15 +488,6 @@ def _backend(name: str):
     return found[0].load()
 
 
-def _as_bank(bank) -> Bank:
-    """A Bank, loading a path (:func:`load_bank`)."""
-    if isinstance(bank, (str, os.PathLike)):
-        bank = load_bank(bank)
-    if not isinstance(bank, Bank):
-        raise BankcTypeError(f"bank must be a Bank or a path, got {type(bank).__name__}")
-    return bank
-
-
 class LMPC(MMPC):
     """The paper's LMPC baseline: one controller for the whole envelope.
 
@@ -505,12 +498,14 @@ class LMPC(MMPC):
     controller : int, optional
         Which one; default :func:`hover_controller` (the representative linearized nearest
         hover: the hover model itself when hover is pinned in the bank).
+    trust : optional
+        As for :class:`MMPC`.
     **kwargs
         As for :class:`MMPC`.
     """
 
-    def __init__(self, bank, *, controller: int | None = None, **kwargs):
-        bank = _as_bank(bank)
+    def __init__(self, bank, *, controller: int | None = None, trust=None, **kwargs):
+        bank = as_bank(bank, trust)
         c = hover_controller(bank) if controller is None else int(controller)
         self.source_controller = c
         super().__init__(bank.single(c), **kwargs)

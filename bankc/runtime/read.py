@@ -12,9 +12,10 @@ subclass naming the file and, where one applies, the HDF5 key:
 3. structure, before any data is read (``BankHostileError``, :func:`bankc.runtime.hdf5.scan`):
    links, virtual or external storage, filters, object counts, depth, and the declared
    sizes of datasets, attributes and chunks, each object counted once; then the size caps
-   of :mod:`bankc.runtime.checks` on the declared shapes (``BankFormatError``); with
-   ``trust=`` keys, the signature of the claimed content digest (``BankSignatureError``,
-   :mod:`bankc.runtime.trust`);
+   of :mod:`bankc.runtime.checks` on the declared shapes (``BankFormatError``); the
+   signature (``BankSignatureError``, :mod:`bankc.runtime.trust`): a signature that does
+   not hold is refused whatever ``trust`` says, and with ``trust=`` keys the bank must be
+   signed by one of them;
 4. layout (``BankFormatError``): every required element present, with the kind, shape
    (symbolic dimensions resolved consistently) and ``units`` of ``bankc.format.LAYOUT``;
    non-empty numeric arrays carry fletcher32;
@@ -37,6 +38,8 @@ import numpy as np
 from bankc import format as fmt
 from bankc.errors import (
     BankCorruptError,
+    BankcTypeError,
+    BankcValueError,
     BankError,
     BankFormatError,
     BankNotFoundError,
@@ -54,10 +57,10 @@ from bankc.runtime.hdf5 import (
     check_global_heaps,
     scan,
 )
-from bankc.runtime.trust import trusted_keys, verify_signature
+from bankc.runtime.trust import Signature, check_signature, trusted_keys
 
-__all__ = ["Bank", "load_bank", "BankVersionWarning", "MAX_DATASET_BYTES", "MAX_TOTAL_BYTES",
-           "MAX_DEPTH", "MAX_OBJECTS", "SWITCHING_MODES"]
+__all__ = ["Bank", "load_bank", "load_bank_signed", "as_bank", "BankVersionWarning", "MAX_DATASET_BYTES",
+           "MAX_TOTAL_BYTES", "MAX_DEPTH", "MAX_OBJECTS", "SWITCHING_MODES"]
 
 
 class BankVersionWarning(UserWarning):
@@ -333,7 +336,7 @@ def _verify_digest(file: str, h5, h5py, objects: dict, values: dict, digest: str
 
 
 def load_bank(path, *, trust=None) -> Bank:
-    """Load and verify a bank file.
+    """Load and verify a bank file (:func:`load_bank_signed` without the signature state).
 
     Parameters
     ----------
@@ -341,9 +344,10 @@ def load_bank(path, *, trust=None) -> Bank:
         The bank (HDF5, ``bankc.format`` layout).
     trust : bytes, str, os.PathLike, or a list of these, optional
         Trusted ed25519 public keys (32 raw bytes, or PEM / OpenSSH public key files; see
-        :func:`bankc.runtime.trust.trusted_keys`): the bank must carry a signature of its
-        content digest by one of them (``bankc sign``), checked before any data is read.
-        None (default): signatures are not checked (and ``cryptography`` is not imported).
+        :func:`bankc.runtime.trust.trusted_keys`): the bank must be signed by one of them
+        (``bankc sign``), checked before any data is read. None (default): an unsigned bank
+        loads; a signed one loads when its signature holds under the key it carries
+        (``cryptography`` is imported only for a signed bank or with ``trust``).
 
     Returns
     -------
@@ -356,7 +360,9 @@ def load_bank(path, *, trust=None) -> Bank:
     BankVersionError, BankHostileError
         See the module docstring; every one names the file (and the key).
     BankSignatureError
-        With ``trust``: no signature, or none a trusted key verifies.
+        A signature that does not hold (``signature broken: ...``: edited after signing,
+        malformed, a degenerate key, a user block), or one of the first form (signature-1); with
+        ``trust``: no signature, or one by a key not trusted.
     BankcValueError
         With ``trust``: an unusable key (raised before the file is opened).
 
@@ -364,6 +370,18 @@ def load_bank(path, *, trust=None) -> Bank:
     -----
     BankVersionWarning
         The file's minor version is newer than this reader's.
+    """
+    return load_bank_signed(path, trust=trust)[0]
+
+
+def load_bank_signed(path, *, trust=None) -> tuple[Bank, Signature]:
+    """:func:`load_bank`, and what it found about the signature (one read of the file).
+
+    Returns
+    -------
+    (Bank, bankc.runtime.trust.Signature)
+        The signature's state (``"unsigned"``, ``"verified"`` by a trusted key, or
+        ``"unverified"``: intact, no ``trust`` given) and the signing key's fingerprint.
     """
     import h5py
 
@@ -377,8 +395,8 @@ def load_bank(path, *, trust=None) -> Bank:
             objects = scan(file, h5, h5py)
             _declared_sizes(file, objects, h5py)
             digest = _stored_digest(file, h5, at)
-            if keys is not None:  # the claimed digest is signed; _verify_digest checks it is the content's
-                verify_signature(file, h5, digest, keys, h5py)
+            at.key = f"/@{fmt.ATTR_SIGNATURE}"  # the claimed digest is signed; _verify_digest checks it
+            signature = check_signature(file, h5, keys)
             values = _read_layout(file, objects, h5py, at)
             _verify_digest(file, h5, h5py, objects, values, digest, at)
             at.key = None
@@ -389,8 +407,31 @@ def load_bank(path, *, trust=None) -> Bank:
     except (OSError, KeyError, ValueError, RuntimeError, TypeError, AttributeError, IndexError) as exc:
         where = f" while reading {at.key}" if at.key else ""
         raise BankCorruptError(file, f"unreadable{where}: {type(exc).__name__}: {exc}", key=at.key) from None
-    return Bank.from_values(values, file=file, format_version=version, content_digest=digest,
-                            unknown=unknown)
+    bank = Bank.from_values(values, file=file, format_version=version, content_digest=digest, unknown=unknown)
+    return bank, signature
+
+
+def as_bank(bank, trust=None) -> Bank:
+    """A :class:`Bank` from a Bank or the path of a bank file (what ``MMPC(bank)`` takes).
+
+    A path is loaded with :func:`load_bank` (``trust`` passed on); ``trust`` with a Bank
+    already loaded is refused: its file's signature can only be checked when it is read.
+
+    Raises
+    ------
+    BankError, BankcValueError
+        As :func:`load_bank`; ``trust`` given with a Bank.
+    BankcTypeError
+        Neither a Bank nor a path.
+    """
+    if isinstance(bank, (str, os.PathLike)):
+        return load_bank(bank, trust=trust)
+    if not isinstance(bank, Bank):
+        raise BankcTypeError(f"bank must be a Bank or a path, got {type(bank).__name__}")
+    if trust is not None:
+        raise BankcValueError("trust: a Bank is already loaded; give the bank's path, or load it "
+                              "with load_bank(path, trust=...)")
+    return bank
 
 
 def _root_values(h5) -> dict:

@@ -1,30 +1,47 @@
-"""Signed banks: ``load_bank(path, trust=KEYS)`` refuses a bank no trusted key has signed.
+"""Signed banks: a broken signature is refused always; ``trust=`` names the keys that may sign.
 
 The content digest protects a bank against corruption, not against forgery: anyone can
-change a value and recompute it. ``bankc sign`` (:mod:`bankc.compile.sign`) signs the
-digest with an ed25519 private key; the signature lives in root attributes outside the
-digest (:data:`bankc.format.SIGNATURE_ATTRS`) and signs :func:`bankc.format.signed_message`.
-A reader given trusted public keys checks the signature *before* reading any data, then the
-digest against the content as always, so a verified signature vouches for every digested
-element. The non-digested provenance (build date, library versions) and the root attributes
-(``format_version`` included) are not covered.
+change a value and recompute it. ``bankc sign`` (:mod:`bankc.compile.sign`) signs
+:func:`bankc.format.signed_message` (the digest, the root attributes, the provenance
+outside the digest) with an ed25519 key and stores the signature, the public key and its
+fingerprint in root attributes (:data:`bankc.format.SIGNATURE_ATTRS`).
+:func:`check_signature` runs on every load, before any data is read:
 
-Imports nothing beyond bankc at module level; the ``cryptography`` package (the optional
-``sign`` extra) only when keys are parsed, so the runtime stays numpy + h5py + DAQP unless
-``trust=`` is used.
+* no signature attribute: the bank is unsigned (refused only when ``trust`` is given);
+* any signature attribute: the signature must be whole, well formed, by a usable key
+  (:func:`bankc.runtime.ed25519.key_problem`: no small-order or off-subgroup point) and
+  verify under the public key the bank carries, and the bank must have no HDF5 user block
+  (bytes the signature cannot cover). Otherwise the bank is refused whatever ``trust``
+  says: a bank edited after signing is tamper-evident without any trusted key. A bank
+  signed in the first signature form (the digest alone, no public key) is refused with the
+  advice to re-sign it;
+* with ``trust`` keys, the signing key must be one of them.
+
+Then the digest is checked against the content as always, so a verified signature vouches
+for every digested element. Verifying needs the ``cryptography`` package (the optional
+``sign`` extra), imported only for a signed bank or a ``trust`` argument: an unsigned bank
+loads with numpy + h5py + DAQP alone.
 """
 
 from __future__ import annotations
 
+import base64
+import binascii
 import hashlib
 import os
+from dataclasses import dataclass
+
+import numpy as np
 
 from bankc import format as fmt
 from bankc.errors import BankcValueError, BankSignatureError
+from bankc.runtime.ed25519 import key_problem, scalar_problem
 
-__all__ = ["trusted_keys", "fingerprint", "verify_signature", "key_file"]
+__all__ = ["Signature", "trusted_keys", "fingerprint", "check_signature", "signed_fields", "key_file"]
 
 _INSTALL = "signed banks need the 'cryptography' package: pip install 'bankc[sign]'"
+#: Prefix of every refusal of a signature that does not hold (tamper evidence).
+BROKEN = "signature broken: "
 
 
 def _crypto():
@@ -37,11 +54,53 @@ def _crypto():
     return InvalidSignature, serialization, Ed25519PublicKey
 
 
-def fingerprint(public_key) -> str:
-    """``sha256:`` and the hex SHA-256 of the raw 32-byte public key (how bankc names a key)."""
+@dataclass(frozen=True)
+class Signature:
+    """What :func:`check_signature` found.
+
+    Attributes
+    ----------
+    state : str
+        ``"unsigned"``; ``"verified"`` (signed by one of the trusted keys); or
+        ``"unverified"`` (the signature holds under the key the bank carries, but no trusted
+        key was given to say whether that key may sign).
+    key : str or None
+        Fingerprint of the signing key (:func:`fingerprint`); None when unsigned.
+    """
+
+    state: str
+    key: str | None = None
+
+    def describe(self) -> str:
+        """One line for people (``bankc inspect``)."""
+        if self.state == "unsigned":
+            return "unsigned"
+        if self.state == "verified":
+            return f"signed and verified: key {self.key} is a trusted key"
+        return (f"signed by key {self.key}, intact but not verified: no trusted key given "
+                "(--trust / trust=)")
+
+
+def _raw(key) -> bytes:
+    """The 32 raw bytes of an ed25519 public key object (or of 32 bytes)."""
+    if isinstance(key, (bytes, bytearray, memoryview)):
+        return bytes(key)
     _, serialization, _ = _crypto()
-    raw = public_key.public_bytes(serialization.Encoding.Raw, serialization.PublicFormat.Raw)
-    return "sha256:" + hashlib.sha256(raw).hexdigest()
+    return key.public_bytes(serialization.Encoding.Raw, serialization.PublicFormat.Raw)
+
+
+def fingerprint(key) -> str:
+    """The key's OpenSSH fingerprint: ``SHA256:`` and the unpadded base64 of the SHA-256 of its
+    SSH wire form (``ssh-keygen -lf KEY.pub`` prints the same).
+
+    Parameters
+    ----------
+    key : bytes or Ed25519PublicKey
+        32 raw bytes, or a key object of the ``cryptography`` package.
+    """
+    raw = _raw(key)
+    blob = b"".join(len(x).to_bytes(4, "big") + x for x in (b"ssh-ed25519", raw))
+    return "SHA256:" + base64.b64encode(hashlib.sha256(blob).digest()).decode("ascii").rstrip("=")
 
 
 def key_file(path, *, private: bool, label: str):
@@ -51,7 +110,8 @@ def key_file(path, *, private: bool, label: str):
     Raises
     ------
     BankcValueError
-        Unreadable, not a key of that kind, or not ed25519.
+        Unreadable, not a key of that kind, not ed25519, or (a public key) a point no
+        signature should be trusted under (:func:`bankc.runtime.ed25519.key_problem`).
     """
     _, serialization, Ed25519PublicKey = _crypto()
     from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
@@ -75,18 +135,27 @@ def key_file(path, *, private: bool, label: str):
                               f"{' (unencrypted)' if private else ''}: {exc}") from None
     if not isinstance(key, Ed25519PrivateKey if private else Ed25519PublicKey):
         raise BankcValueError(f"{label}: {name!r} holds a {type(key).__name__}, not an ed25519 {what} key")
+    if not private:
+        _usable(_raw(key), f"{label}: {name!r}")
     return key
 
 
+def _usable(raw: bytes, where: str) -> bytes:
+    why = key_problem(raw)
+    if why is not None:
+        raise BankcValueError(f"{where}: not an ed25519 public key to trust: {why}")
+    return raw
+
+
 def _one_key(item):
-    _, serialization, Ed25519PublicKey = _crypto()
+    _, _, Ed25519PublicKey = _crypto()
     if isinstance(item, Ed25519PublicKey):
-        return item
+        return Ed25519PublicKey.from_public_bytes(_usable(_raw(item), "trust"))
     if isinstance(item, (bytes, bytearray, memoryview)):
         raw = bytes(item)
         if len(raw) != 32:
             raise BankcValueError(f"trust: a raw ed25519 public key has 32 bytes, got {len(raw)}")
-        return Ed25519PublicKey.from_public_bytes(raw)
+        return Ed25519PublicKey.from_public_bytes(_usable(raw, "trust"))
     if isinstance(item, (str, os.PathLike)):
         return key_file(item, private=False, label="trust")
     raise BankcValueError(f"trust: expected 32 raw key bytes, a public key file path or an ed25519 "
@@ -105,7 +174,9 @@ def trusted_keys(trust) -> list:
     Raises
     ------
     BankcValueError
-        An unusable key or an empty list (the caller's mistake, not the bank's).
+        An unusable key (unreadable, not ed25519, the identity or another small-order
+        point, off the prime-order subgroup) or an empty list: the caller's mistake, not
+        the bank's.
     ImportError
         ``cryptography`` is not installed.
     """
@@ -115,50 +186,126 @@ def trusted_keys(trust) -> list:
     return [_one_key(k) for k in items]
 
 
-def _text_attr(h5, name: str, h5py):
-    """A scalar string root attribute, or None when absent or not one."""
+def _text(h5, name: str):
+    """(present, text): a root attribute as text, or (True, None) when it is not a scalar string."""
     if name not in h5.attrs:
-        return None
+        return False, None
+    import h5py
+
     aid = h5.attrs.get_id(name)
     if h5py.check_string_dtype(aid.dtype) is None or aid.shape != ():
-        return None
+        return True, None
     value = h5.attrs[name]
-    return value.decode("utf-8", "replace") if isinstance(value, bytes) else str(value)
+    return True, value.decode("utf-8", "replace") if isinstance(value, bytes) else str(value)
 
 
-def verify_signature(file: str, h5, content_digest: str, keys: list, h5py) -> str:
-    """Check the bank's signature of ``content_digest`` against ``keys``; the fingerprint of
-    the key that verifies it.
+def signed_fields(h5) -> tuple[dict, dict]:
+    """(root, outside) of :func:`bankc.format.signed_message` for an open bank: the root
+    attributes it signs, and the attributes of ``/provenance`` the digest does not list."""
+    root = {name: h5.attrs[name] for name in fmt.SIGNED_ROOT_ATTRS if name in h5.attrs}
+    items = root.get(fmt.ATTR_DIGEST_ITEMS)
+    listed = set() if items is None else {x.decode("utf-8", "replace") if isinstance(x, bytes) else str(x)
+                                          for x in np.ravel(items)}
+    outside = {}
+    group = h5.get(fmt.SIGNED_GROUP)
+    if group is not None:
+        for name in group.attrs:
+            path = f"{fmt.SIGNED_GROUP}@{name}"
+            if path not in listed:
+                outside[path] = group.attrs[name]
+    return root, outside
+
+
+def _decoded(file: str, text, name: str, size: int) -> bytes:
+    """The bytes of a base64 attribute, exactly ``size`` of them, in its one canonical spelling."""
+    key = f"/@{name}"
+    if text is None:
+        raise BankSignatureError(file, f"{BROKEN}{name} is not a string", key=key)
+    try:
+        raw = base64.b64decode(text, validate=True)
+    except (binascii.Error, ValueError):
+        raise BankSignatureError(file, f"{BROKEN}{name} is not base64", key=key) from None
+    if len(raw) != size or base64.b64encode(raw).decode("ascii") != text:
+        raise BankSignatureError(file, f"{BROKEN}{name} must be the base64 of {size} bytes, "
+                                 f"got {len(raw)} bytes", key=key)
+    return raw
+
+
+def check_signature(file: str, h5, keys: list | None) -> Signature:
+    """The signature state of an open bank; refuses a signature that does not hold.
+
+    Parameters
+    ----------
+    file : str
+        For messages.
+    h5 : h5py.File
+        The bank, open.
+    keys : list or None
+        Trusted keys (:func:`trusted_keys`); None: any key whose signature holds.
 
     Raises
     ------
     BankSignatureError
-        No signature, another algorithm, a malformed one, or none of ``keys`` verifies it.
+        Incomplete, malformed, of another algorithm or form, by a degenerate key, under a
+        user block, or not verifying (``signature broken: ...``), whatever ``keys`` says;
+        with ``keys``: unsigned, or signed by another key. Each names the attribute.
     """
-    InvalidSignature, _, _ = _crypto()
-    sig_key = f"/@{fmt.ATTR_SIGNATURE}"
-    text = _text_attr(h5, fmt.ATTR_SIGNATURE, h5py)
-    if text is None:
-        raise BankSignatureError(file, "the bank is not signed (no signature attribute); a trusted "
-                                 "bank must be signed with `bankc sign`", key=sig_key)
-    algo = _text_attr(h5, fmt.ATTR_SIGNATURE_ALGO, h5py)
+    present = {name: _text(h5, name) for name in fmt.SIGNATURE_ATTRS}
+    if not any(p for p, _ in present.values()):
+        if keys is not None:
+            raise BankSignatureError(file, "the bank is not signed (no signature attributes); a trusted "
+                                     "bank must be signed with `bankc sign`", key=f"/@{fmt.ATTR_SIGNATURE}")
+        return Signature("unsigned")
+    missing = [name for name in fmt.SIGNATURE_ATTRS if not present[name][0]]
+    if missing == [fmt.ATTR_SIGNATURE_PUBLIC_KEY] and (present[fmt.ATTR_SIGNATURE_KEY][1] or "").startswith("sha256:"):
+        raise BankSignatureError(file, "signed in the first signature form (bankc-bank-signature-1), which covers neither the format "
+                                 "version nor the provenance and carries no public key: re-sign the bank "
+                                 "with `bankc sign`", key=f"/@{fmt.ATTR_SIGNATURE_PUBLIC_KEY}")
+    if missing:
+        raise BankSignatureError(file, f"{BROKEN}incomplete: {', '.join(missing)} missing (the bank "
+                                 f"carries {', '.join(n for n in fmt.SIGNATURE_ATTRS if n not in missing)})",
+                                 key=f"/@{missing[0]}")
+    algo = present[fmt.ATTR_SIGNATURE_ALGO][1]
     if algo != fmt.SIGNATURE_ALGO:
-        raise BankSignatureError(file, f"signature algorithm {algo!r}, expected {fmt.SIGNATURE_ALGO!r}",
+        raise BankSignatureError(file, f"{BROKEN}algorithm {algo!r}, expected {fmt.SIGNATURE_ALGO!r}",
                                  key=f"/@{fmt.ATTR_SIGNATURE_ALGO}")
+    sig = _decoded(file, present[fmt.ATTR_SIGNATURE][1], fmt.ATTR_SIGNATURE, 64)
+    pub = _decoded(file, present[fmt.ATTR_SIGNATURE_PUBLIC_KEY][1], fmt.ATTR_SIGNATURE_PUBLIC_KEY, 32)
+    why = key_problem(pub)
+    if why is not None:
+        raise BankSignatureError(file, f"{BROKEN}the signing key is {why}",
+                                 key=f"/@{fmt.ATTR_SIGNATURE_PUBLIC_KEY}")
+    fp, named = fingerprint(pub), present[fmt.ATTR_SIGNATURE_KEY][1]
+    if named != fp:
+        raise BankSignatureError(file, f"{BROKEN}{fmt.ATTR_SIGNATURE_KEY} names {named!r}, the key the bank "
+                                 f"carries is {fp}", key=f"/@{fmt.ATTR_SIGNATURE_KEY}")
+    if h5.userblock_size:
+        raise BankSignatureError(file, f"{BROKEN}the file has a {h5.userblock_size}-byte HDF5 user block, "
+                                 "which no signature covers (bankc never writes one)",
+                                 key=f"/@{fmt.ATTR_SIGNATURE}")
+    why = scalar_problem(sig)
+    if why is not None:
+        raise BankSignatureError(file, f"{BROKEN}{why}", key=f"/@{fmt.ATTR_SIGNATURE}")
+    InvalidSignature, _, Ed25519PublicKey = _crypto_for(file)
     try:
-        sig = bytes.fromhex(text)
-    except ValueError:
-        sig = b""
-    if len(sig) != 64:
-        raise BankSignatureError(file, "the signature is not 64 bytes of hex", key=sig_key)
-    message = fmt.signed_message(content_digest)
-    for key in keys:
-        try:
-            key.verify(sig, message)
-        except InvalidSignature:
-            continue
-        return fingerprint(key)
-    claimed = _text_attr(h5, fmt.ATTR_SIGNATURE_KEY, h5py) or "an unnamed key"
-    raise BankSignatureError(file, f"the signature verifies with none of the {len(keys)} trusted "
-                             f"key(s) (the bank names {claimed}); it was signed by another key, "
-                             "or its content digest changed after signing", key=sig_key)
+        Ed25519PublicKey.from_public_bytes(pub).verify(sig, fmt.signed_message(*signed_fields(h5)))
+    except InvalidSignature:
+        raise BankSignatureError(file, f"{BROKEN}it does not verify under the key the bank names ({fp}): "
+                                 "the bank changed after signing (content, format version or provenance), "
+                                 "or the signature is another bank's", key=f"/@{fmt.ATTR_SIGNATURE}") from None
+    if keys is None:
+        return Signature("unverified", fp)
+    if any(_raw(k) == pub for k in keys):
+        return Signature("verified", fp)
+    raise BankSignatureError(file, f"signed by key {fp}, which is none of the {len(keys)} trusted key(s)",
+                             key=f"/@{fmt.ATTR_SIGNATURE}")
+
+
+def _crypto_for(file: str):
+    """:func:`_crypto`, or the refusal of a signed bank whose signature cannot be checked here."""
+    try:
+        return _crypto()
+    except ImportError:
+        raise BankSignatureError(file, "the bank is signed, and checking its signature needs the "
+                                 "'cryptography' package: pip install 'bankc[sign]' (or "
+                                 "'bankc-runtime[sign]')", key=f"/@{fmt.ATTR_SIGNATURE}") from None

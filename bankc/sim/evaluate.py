@@ -70,16 +70,16 @@ class EvaluationBank:
     settings: object
 
 
-def load_evaluation_bank(path) -> EvaluationBank:
-    """Load a bank and rebuild its vehicle and MPC settings from the stored config.
+def load_evaluation_bank(path, trust=None) -> EvaluationBank:
+    """Load a bank (``trust`` as :func:`bankc.runtime.load_bank`) and rebuild its vehicle and
+    MPC settings from the stored config, as verified with the bank (the file is read once).
 
     Raises
     ------
     bankc.errors.BankError
-        Missing, corrupt or foreign file, or no usable ``/provenance/config_toml``.
+        Missing, corrupt or foreign file, a signature refused, or no usable
+        ``/provenance/config_toml``.
     """
-    import h5py
-
     from bankc.compile.config import parse_config
     from bankc.errors import BankFormatError, ConfigError
     from bankc.runtime import load_bank
@@ -87,12 +87,11 @@ def load_evaluation_bank(path) -> EvaluationBank:
     from bankc.sim.vehicle import Vehicle
 
     path = Path(path)
-    bank = load_bank(path)
+    bank = load_bank(path, trust=trust)
     key = "/provenance/config_toml"
-    with h5py.File(path, "r") as f:
-        if key not in f:
-            raise BankFormatError(str(path), "the bank does not store its build config", key=key)
-        text = f[key][()]
+    text = bank.values.get(key)
+    if text is None:
+        raise BankFormatError(str(path), "the bank does not store its build config", key=key)
     text = text.decode() if isinstance(text, bytes) else str(text)
     try:
         config = parse_config(text, source=f"{path}:{key}")
@@ -334,7 +333,7 @@ def write_figures(results, directory, prefix: str, kinds=None, *, title: str | N
 
 
 def evaluate_bank(bank_path, scenario, keys, *, mode=None, lam=None, duration=None, noise=None,
-                  wrap=None, workdir=None):
+                  wrap=None, workdir=None, trust=None):
     """Run the evaluation of one bank on one scenario; returns (report, Results, controllers).
 
     Parameters
@@ -354,6 +353,8 @@ def evaluate_bank(bank_path, scenario, keys, *, mode=None, lam=None, duration=No
         it runs (the CLI's progress line); the proxy's ``done()`` is called after its run.
     workdir : path, optional
         Where the hover bank is built (a temporary folder inside it).
+    trust : optional
+        Trusted public keys the bank must be signed by (:func:`bankc.runtime.load_bank`).
 
     Raises
     ------
@@ -363,7 +364,7 @@ def evaluate_bank(bank_path, scenario, keys, *, mode=None, lam=None, duration=No
     from bankc.sim.metrics import evaluate
     from bankc.sim.scenarios import get_scenario
 
-    ev = load_evaluation_bank(bank_path)
+    ev = load_evaluation_bank(bank_path, trust)
     scen = cut_scenario(get_scenario(scenario) if isinstance(scenario, str) else scenario, duration)
     logs, metrics = {}, {}
     with tempfile.TemporaryDirectory(dir=workdir) as tmp:
