@@ -291,6 +291,8 @@ def test_mmpc_and_lmpc_take_trust_with_a_path(signed, keys):
             cls(signed, trust=keys[1][1])
         with pytest.raises(BankcValueError, match="already loaded"):
             cls(load_bank(signed), trust=keys[0][1])
+    with pytest.raises(BankSignatureError, match="none of the 1 trusted"):  # the C backend: before any compile
+        MMPC(signed, backend="c", trust=keys[1][1])
     with h5py.File(signed, "r+") as f:  # and a broken signature without trust
         f["/provenance"].attrs["created_utc"] = "x"
     with pytest.raises(BankSignatureError, match="signature broken"):
@@ -434,14 +436,9 @@ def test_export_and_simulate_take_trust(signed, keys, tmp_path):
     res = _invoke("simulate", "--bank", signed, "--controllers", "mmpc", "--duration", "0.05", "--trust", pub,
                   "--json")
     assert res.exit_code == 0, res.output
-    from bankc.export import daqp_source as ds
-
-    try:
-        src = ds.daqp_source()
-    except ds.DaqpSourceError as exc:
-        pytest.skip(f"DAQP's C sources unavailable: {exc}")
-    res = _invoke("export", signed, "-o", tmp_path / "c", "--no-measure", "--trust", pub, "--daqp-source", src.root)
+    res = _invoke("export", signed, "-o", tmp_path / "c", "--no-measure", "--trust", pub, "--mode", "moves")
     assert res.exit_code == 0, res.output
+    assert (tmp_path / "c" / "bank_data.c").exists()
 
 
 # --- two bankc sign at once ---------------------------------------------------------------------
