@@ -15,6 +15,7 @@ import numpy as np
 
 from bankc import format as fmt
 from bankc.review.view import BankView
+from bankc.runtime.checks import closed_loop_radius
 
 __all__ = ["Problem", "review", "closed_loop_speed", "CHECK_FAMILIES", "SLOW_TIME_CONSTANT", "RECOMPUTE_RTOL", "LAYOUT_RANK"]
 
@@ -74,10 +75,6 @@ class Problem:
 
 #: What a check yields: a problem, or a warning for the reviewer.
 Finding = Problem | str
-
-
-def _health_rho(A, B, K0) -> float:
-    return float(np.max(np.abs(np.linalg.eigvals(A + B @ K0))))
 
 
 def _time_constant(rho: float, Ts: float) -> float:
@@ -276,7 +273,7 @@ def _health_served(f: _Facts) -> Iterator[Finding]:
     v, K0, Ts = f.v, f.bank.K0, f.bank.sample_time
     rho, tau = v["/controllers/health_spectral_radius"], v["/controllers/health_time_constant"]
     for c, j in np.argwhere(f.served):
-        want = max(_health_rho(v["/models/A"][k], v["/models/B"][k], K0[c])
+        want = max(closed_loop_radius(v["/models/A"][k], v["/models/B"][k], K0[c])
                    for k in range(j * f.S, (j + 1) * f.S))
         if not _close(float(rho[c, j]), want):
             yield Problem("/controllers/health_spectral_radius",
@@ -292,7 +289,7 @@ def _health_served(f: _Facts) -> Iterator[Finding]:
 def _health_own(f: _Facts) -> Iterator[Finding]:
     b, own_tau = f.bank, f.v["/controllers/health_own_time_constant"]
     for c in range(f.Mr):
-        want = _time_constant(_health_rho(b.A[c], b.B[c], b.K0[c]), b.sample_time)
+        want = _time_constant(closed_loop_radius(b.A[c], b.B[c], b.K0[c]), b.sample_time)
         if not _close(float(own_tau[c]), want):
             yield Problem("/controllers/health_own_time_constant",
                           f"controller {c}: {own_tau[c]!r}, recomputed {want!r}")

@@ -17,7 +17,7 @@ came from.
 from __future__ import annotations
 
 import types
-from dataclasses import dataclass, field, fields, make_dataclass
+from dataclasses import InitVar, dataclass, field, fields, make_dataclass
 
 import numpy as np
 
@@ -134,8 +134,11 @@ class Bank(_LayoutFields):
     content_digest: str | None = None
     values: types.MappingProxyType = field(default_factory=lambda: types.MappingProxyType({}), repr=False)
     unknown: tuple = ()
+    #: False for :meth:`single`'s view only: the LMPC baseline flies one controller at every
+    #: point, served or not, which is the comparison it exists for (its own model is checked).
+    check_served: InitVar[bool] = True
 
-    def __post_init__(self):
+    def __post_init__(self, check_served: bool = True):
         from bankc.runtime.checks import validate
 
         put = object.__setattr__
@@ -156,7 +159,7 @@ class Bank(_LayoutFields):
             put(self, "representative_models", self.representatives)
         if not isinstance(self.values, types.MappingProxyType):
             put(self, "values", types.MappingProxyType(dict(self.values)))
-        validate(self)
+        validate(self, served=check_served)
 
     def bad(self, name: str, message: str):
         """Raise the :class:`BankFormatError` of field ``name`` (named by its HDF5 key)."""
@@ -215,7 +218,7 @@ class Bank(_LayoutFields):
             kw[name] = getattr(self, name)[c:c + 1]
         kw["assignment"] = np.zeros(self.n_points, dtype=np.int64)
         kw["values"] = types.MappingProxyType({})  # a view, not the file: its cover is not the bank's
-        return Bank(**kw)
+        return Bank(**kw, check_served=False)
 
     @classmethod
     def from_values(cls, values: dict, *, file: str = MEMORY, format_version: str = fmt.FORMAT_VERSION,

@@ -4,7 +4,10 @@
 :class:`bankc.errors.BankFormatError` that names the HDF5 key. They need nothing but the
 bank itself and :mod:`bankc.quadrotor` / :mod:`bankc.mpc`: the models are recomputed from
 the vehicle (eq. 5 linearized, ZOH), the controllers from the models (eq. 8-9 condensed),
-the torque set compared with the rotors (eq. 3).
+the torque set compared with the rotors (eq. 3), and every controller's unconstrained law
+u = K0 e must stabilize its own model and every model it serves (:func:`closed_loop_radius`
+below :data:`MAX_CLOSED_LOOP_RADIUS`), recomputed here, never read from the stored health
+figures.
 
 Caps (:data:`CAPS`): chosen so that :class:`bankc.runtime.MMPC` builds in well under a
 second and stays light in memory on a 2-core machine (measured: ``MMPC()`` of a 15-controller
@@ -27,7 +30,8 @@ from bankc import format as fmt
 from bankc.format import MIN_GRID_SPACING
 from bankc.quadrotor import jacobians, zoh
 
-__all__ = ["CAPS", "MAX_HESSIAN", "MIN_GRID_SPACING", "beyond_caps", "validate"]
+__all__ = ["CAPS", "MAX_HESSIAN", "MAX_CLOSED_LOOP_RADIUS", "MIN_GRID_SPACING", "beyond_caps",
+           "closed_loop_radius", "validate"]
 
 #: Size caps of a bank the runtime flies (the compiler's config limits lie inside them).
 CAPS = {
@@ -44,10 +48,16 @@ _RTOL = 1e-9  # symmetry, definiteness and "equals" checks, relative to the matr
 #: Largest |H| entry: a decade below where DAQP breaks (its infinity is 1e30; measured on a
 #: paper-like bank: entries of 2.8e26 solve, 2.8e29 fail most solves, 1e100 fail the setup).
 MAX_HESSIAN = 1e26
+#: Largest spectral radius of A + B K0 a bank may carry: below 1 (asymptotically stable), with
+#: room for eigenvalues computed 1 +- a few eps where the law leaves a mode alone (rates-only
+#: weights keep the angle integrators' eigenvalue 1). banks/paper.h5's largest is 1 - 2.5e-6.
+MAX_CLOSED_LOOP_RADIUS = 1.0 - 1e-9
 
 
-def validate(b) -> None:
-    """Run every check on a Bank (module docstring); raises BankFormatError."""
+def validate(b, *, served: bool = True) -> None:
+    """Run every check on a Bank (module docstring); raises BankFormatError. ``served=False``
+    (:meth:`bankc.runtime.Bank.single`'s LMPC view): K0 on the models of the points a
+    controller was not built to serve is not checked, its own model is."""
     dims = _sizes(b)
     _finite(b)
     _scalars(b)
@@ -56,6 +66,7 @@ def validate(b) -> None:
     _weights(b)
     _models(b, dims)
     _condensed(b)
+    _stability(b, dims, served)
     _inputs(b)
     _states(b, dims)
 
@@ -298,6 +309,41 @@ def _condensed(b) -> None:
             if not np.allclose(got, want, rtol=rtol, atol=1e-2 * rtol * scale):
                 b.bad(name, f"{name} of controller {c} is not the condensation of A, B, Q, R, P "
                       f"(largest difference {float(np.abs(got - want).max()):.3g})")
+
+
+# --- the closed loop ----------------------------------------------------------------------------
+
+def closed_loop_radius(A, B, K0) -> float:
+    """Spectral radius of A + B K0: the unconstrained law u = K0 e on the model (A, B).
+
+    Parameters
+    ----------
+    A : ndarray, shape (6, 6)
+    B : ndarray, shape (6, 3)
+    K0 : ndarray, shape (3, 6)
+    """
+    return float(np.max(np.abs(np.linalg.eigvals(A + B @ K0))))
+
+
+def _stability(b, dims: dict, served: bool) -> None:
+    """Each controller's K0 stabilizes its own model and the scenario models of every point
+    it is assigned (a Q that leaves the angles unweighted, or weights a mix the law can
+    hold still while the attitude drifts, fails here)."""
+    S = dims["S"]
+    for c in range(b.A.shape[0]):
+        rho = closed_loop_radius(b.A[c], b.B[c], b.K0[c])
+        if not rho < MAX_CLOSED_LOOP_RADIUS:
+            b.bad("K0", f"controller {c}'s unconstrained law does not stabilize its own model: spectral "
+                  f"radius of A + B K0 = {rho:.12g} (must be < {MAX_CLOSED_LOOP_RADIUS!r}); its Q, P leave a "
+                  "mode of the attitude unweighted")
+    if not served:
+        return
+    for j, c in enumerate(b.assignment):
+        for k in range(j * S, (j + 1) * S):
+            rho = closed_loop_radius(b.model_A[k], b.model_B[k], b.K0[c])
+            if not rho < MAX_CLOSED_LOOP_RADIUS:
+                b.bad("K0", f"controller {int(c)} does not stabilize model {k} of point {j}, which it "
+                      f"serves: spectral radius of A + B K0 = {rho:.12g} (must be < {MAX_CLOSED_LOOP_RADIUS!r})")
 
 
 # --- the input set ------------------------------------------------------------------------------
