@@ -18,7 +18,7 @@ from conftest import TOL
 from helpers.h5 import read_bank_h5
 
 ROOT = Path(__file__).resolve().parents[1]
-NAMES = ("paper", "tuned", "tuned-odd", "flight")
+NAMES = ("paper", "tuned", "tuned-odd", "flight", "flight-m4")
 BANKS = {n: ROOT / "banks" / f"{n}.h5" for n in NAMES}
 CONFIGS = {n: ROOT / "examples" / f"{n}.toml" for n in NAMES}
 QP_KEYS = ["A", "B", "Q", "R", "P", "Phi", "Gamma", "H", "F", "K0", "u_min", "u_max"]

@@ -215,6 +215,10 @@ class ActiveSetQP:
         np.subtract(lower, base, out=b_lo)
         b_up *= scale
         b_lo *= scale
+        # the unconstrained plan holds every row (the median step): the optimum, at once
+        if np.maximum(-b_up, b_lo).max() <= tol:  # False for NaN
+            self.forget()
+            return U_free.copy(), EXIT_OPTIMAL, 0
         state, k, it = self._warm_start(b_up, b_lo, tol, zero)
         z, w, v, v_lo = self._z, self._w, self._v, self._v_lo
         if state == "optimal":

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import re
 import shutil
 import struct
@@ -361,6 +362,48 @@ def sweep_trace(bank, steps: int, *, thrust: bool, seed: int = 0):
     return x, x_ref, hover * (1.0 + 0.3 * np.sin(2 * np.pi * t / 1.7)), None
 
 
+#: the scenarios of closed_loop_trace, in this order
+CLOSED_LOOP_SCENARIOS = ("attitude", "attitude-wide", "position")
+
+
+def closed_loop_trace(bank_path, steps: int | None = None):
+    """The inputs of every MMPC step of bankc's closed-loop scenarios, flown on the nonlinear
+    plant by the Python runtime: scenario 1, its wide variant and scenario 2 (the helix,
+    thrust from its position loop), in that order. The MCU's library takes the same
+    decisions on the same inputs (checked step by step), so replaying them is the closed loop
+    flown on the chip.
+
+    Returns ``(x, x_ref, thrust, no_thrust)`` as :func:`make_trace` (no_thrust: the attitude
+    scenarios' steps without a thrust), the first ``steps`` of them (default all).
+    """
+    from bankc.runtime.controller import MMPC
+    from bankc.sim.evaluate import evaluate_bank
+
+    rec: list = []
+    orig = MMPC.step
+
+    def recording(self, x, x_ref, thrust=None):
+        rec.append((np.array(x, dtype=float), np.resize(np.asarray(x_ref, dtype=float), 6)
+                    if np.size(x_ref) == 6 else np.r_[np.asarray(x_ref, dtype=float), 0.0, 0.0, 0.0],
+                    np.nan if thrust is None else float(thrust)))
+        return orig(self, x, x_ref, thrust)
+
+    MMPC.step = recording
+    try:
+        for scenario in CLOSED_LOOP_SCENARIOS:
+            evaluate_bank(bank_path, scenario, ["mmpc"])
+            if steps is not None and len(rec) >= steps:
+                break
+    finally:
+        MMPC.step = orig
+    rec = rec[:steps]
+    x = np.array([r[0] for r in rec])
+    x_ref = np.array([r[1] for r in rec])
+    thrust = np.array([r[2] for r in rec])
+    no_thrust = np.isnan(thrust)
+    return x, x_ref, np.where(no_thrust, 0.0, thrust), no_thrust
+
+
 TRACES = {"envelope": lambda bank, steps, seed: make_trace(bank, steps, seed),
           "sweep": lambda bank, steps, seed: sweep_trace(bank, steps, thrust=False, seed=seed),
           "sweep-thrust": lambda bank, steps, seed: sweep_trace(bank, steps, thrust=True, seed=seed)}
@@ -382,6 +425,8 @@ def host_reference(bank, x, x_ref, thrust=None, no_thrust=None, *, precision: st
     n = len(x)
     u = np.zeros((n, 3))
     status, controller, iterations = (np.zeros(n, np.int64) for _ in range(3))
+    switching, free = np.zeros(n, bool), np.zeros(n, bool)
+    solver_status = []
     for k in range(n):
         xk, rk = [float(v) for v in x[k]], [float(v) for v in x_ref[k]]
         if thrust is None or (no_thrust is not None and no_thrust[k]):
@@ -389,7 +434,12 @@ def host_reference(bank, x, x_ref, thrust=None, no_thrust=None, *, precision: st
         else:
             r = ctl.step(xk, rk, float(thrust[k]))
         u[k], status[k], controller[k], iterations[k] = r.u, int(r.status), r.controller, r.iterations
-    return dict(u=u, status=status, controller=controller, iterations=iterations)
+        switching[k] = r.switching
+        solver_status.append(r.solver_status)
+        if precision is None and r.controller >= 0:  # no row active: the unconstrained plan
+            free[k] = r.iterations == 0 and ctl.workspaces[r.controller].qp.solver.n_last == 0
+    return dict(u=u, status=status, controller=controller, iterations=iterations,
+                switching=switching, free=free, solver_status=np.array(solver_status))
 
 
 def compare(mcu: dict, ref: dict, precision: str) -> dict:
@@ -418,7 +468,20 @@ def _busy_other_core():
     return subprocess.Popen([sys.executable, "-c", "while True: pass"])
 
 
-def _report(bank_path, mode, target, out, cmp, fp, steps, det) -> dict:
+def step_kinds(instructions, ref) -> dict:
+    """Median instructions by kind of step (labels from the Python runtime's run of the same
+    inputs): ``unconstrained`` (no row active: the plan is K e0), ``steady`` (no soft switch
+    in progress), ``switch`` (a soft switch in progress: two QPs), and their ratio."""
+    ins = np.asarray(instructions, dtype=float)
+    sw, free = np.asarray(ref["switching"], bool), np.asarray(ref["free"], bool)
+    out = {}
+    for name, mask in (("unconstrained", free & ~sw), ("steady", ~sw), ("switch", sw)):
+        out[name] = dict(n=int(mask.sum()), median=float(np.median(ins[mask])) if mask.any() else math.nan)
+    out["ratio switch/steady"] = out["switch"]["median"] / out["steady"]["median"]
+    return out
+
+
+def _report(bank_path, mode, target, out, cmp, fp, steps, det, kinds=None, caps=None) -> dict:
     tgt = TARGETS[target]
     s = out["summary"]
     st = _stats(out["instructions"])
@@ -434,6 +497,10 @@ def _report(bank_path, mode, target, out, cmp, fp, steps, det) -> dict:
           f"{_kib(s['heap_used'])} (of {_kib(s['heap_size'])}), stack {_kib(s['stack_used'])}, "
           f"other static {_kib(fp['ram'] - r['workspace']['ram'])}")
     print(f"  init   {s['init_instructions']:>12,d} instructions")
+    if kinds:
+        print("  steps  " + "; ".join(f"{name} median {v['median']:,.0f} (n = {v['n']})"
+                                      for name, v in kinds.items() if isinstance(v, dict) and v["n"])
+              + f"; switch / steady {kinds['ratio switch/steady']:.2f}")
     print(f"  step   median {st['median']:,.0f}  p99 {st['p99']:,.0f}  max {st['max']:,.0f} "
           f"instructions")
     us = {k: st[k] / tgt.clock_hz * 1e6 for k in ("median", "p99", "max")}
@@ -448,6 +515,8 @@ def _report(bank_path, mode, target, out, cmp, fp, steps, det) -> dict:
         print(f"  vs the same library on this host (cc): max |du| {h['max_du']:.3g} N m, "
               f"status equal {h['status_equal']}/{h['steps']}, controller {h['controller_equal']}, "
               f"iterations {h['iterations_equal']}")
+    if caps is not None:
+        print(f"  iteration cap (iter_limit {caps['iter_limit']} per solve) hit on {caps['hits']} steps")
     if fp["soft_double"]:
         print(f"  soft-float double routines linked: {', '.join(fp['soft_double'])}")
     if det is not None:
@@ -458,7 +527,8 @@ def _report(bank_path, mode, target, out, cmp, fp, steps, det) -> dict:
                 workspace=r["workspace"]["ram"], init_instructions=s["init_instructions"],
                 instructions=st, us_at_cpi1=us, clock_hz=tgt.clock_hz, compare=cmp,
                 determinism=det, soft_double=fp["soft_double"], qemu_s=out["qemu_s"],
-                icount_shift=ICOUNT_SHIFT, ticks_per_instruction=out["ticks_per_instruction"])
+                icount_shift=ICOUNT_SHIFT, ticks_per_instruction=out["ticks_per_instruction"],
+                step_kinds=kinds, iteration_cap=caps)
 
 
 def main(argv=None) -> int:
@@ -469,12 +539,14 @@ def main(argv=None) -> int:
                     help="export precision (default: double on m7, single on m4)")
     ap.add_argument("--mode", choices=("moves", "weights"),
                     help="switching mode of the export (default: the bank's, else moves)")
-    ap.add_argument("--steps", type=int, default=3000, help="trace length (default 3000)")
+    ap.add_argument("--steps", type=int, help="trace length (default: 3000; closed-loop: all of it)")
     ap.add_argument("--quick", action="store_true", help="300 steps")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--trace", choices=sorted(TRACES), default="envelope",
-                    help="envelope: make_trace (set-point steps, thrust 0.5-1.6 hover, every 10th "
-                         "step without thrust); sweep / sweep-thrust: bench_runtime.py's trajectory")
+    ap.add_argument("--trace", choices=sorted([*TRACES, "closed-loop"]), default="closed-loop",
+                    help="closed-loop: closed_loop_trace (the inputs of the closed-loop scenarios' "
+                         "MMPC steps: scenario 1, its wide variant, the helix); envelope: "
+                         "make_trace (set-point steps, thrust 0.5-1.6 hover, every 10th step "
+                         "without thrust); sweep / sweep-thrust: bench_runtime.py's trajectory")
     ap.add_argument("--determinism", action="store_true",
                     help="run the trace a second time with the host's other core busy; compare counts")
     ap.add_argument("--library-cflags", default="",
@@ -499,7 +571,14 @@ def main(argv=None) -> int:
     steps = 300 if args.quick else args.steps
     bank = load_bank(args.bank)
     mode = args.mode or (bank.mode if bank.mode in exportable_modes(bank) else "moves")
-    x, x_ref, thrust, no_thrust = TRACES[args.trace](bank, steps, args.seed)
+    if args.trace == "closed-loop":
+        x, x_ref, thrust, no_thrust = closed_loop_trace(args.bank, steps)
+    else:
+        x, x_ref, thrust, no_thrust = TRACES[args.trace](bank, steps or 3000, args.seed)
+    steps = len(x)
+    from bankc.runtime import MMPC
+
+    iter_limit = MMPC(bank, mode=mode).workspaces[0].qp.solver.iter_limit  # the default cap, per solve
     rows, ok = [], True
     with tempfile.TemporaryDirectory(prefix="bankc-mcu-") as tmp:
         root = Path(args.keep) if args.keep else Path(tmp)
@@ -548,7 +627,10 @@ def main(argv=None) -> int:
                 refs[key] = host_reference(bank, xi, ri, ti, no_thrust, precision=precision, mode=mode)
             cmp["host_c"] = compare(out, refs[key], precision)
             ok &= cmp["steps_over"] == 0
-            rows.append(_report(args.bank, mode, target, out, cmp, fp, steps, det))
+            ref = refs[precision]
+            kinds = step_kinds(out["instructions"], ref)
+            caps = dict(iter_limit=iter_limit, hits=int((ref["solver_status"] == "EXIT_ITERLIMIT").sum()))
+            rows.append(_report(args.bank, mode, target, out, cmp, fp, steps, det, kinds, caps))
             if args.profile:
                 from benchmarks.mcu.profile import profile_build
 

@@ -51,7 +51,7 @@ from stress import faults as fault_campaign  # noqa: E402
 from stress import flight  # noqa: E402
 from stress.common import publish, script_parser, table  # noqa: E402
 
-BANKS = ("tuned", "paper", "tuned-odd", "flight")
+BANKS = ("tuned", "paper", "tuned-odd", "flight", "flight-m4")
 #: N m. Single precision: on realistic inputs (sweeps, thrust absent or around hover; no
 #: hostile family: a float cannot hold 1e300 rad, splits +-pi differently and loses the
 #: QP to rounding at 1e4 rad/s); see bankc.export.library.SINGLE_TOLERANCES.

@@ -515,9 +515,18 @@ static int bkc_solve(bkc_workspace *ws, int c, bkc_real *V, int *iterations)
     for (i = 0; i < BKC_NV; i++)
         if (!(ws->V_free[i] - ws->V_free[i] == 0)) return BKC_EXIT_NUMERICAL;  /* NaN or Inf */
     bkc_row_offsets(c, ws->V_free, sv->w);  /* b = s (bound - a' V_free) */
+    viol = 0;
     for (i = 0; i < BKC_NM; i++) {
         sv->b_up[i] = s[i] * (ws->upper[i] - sv->w[i]);
         sv->b_lo[i] = s[i] * (ws->lower[i] - sv->w[i]);
+        if (-sv->b_up[i] > viol) viol = -sv->b_up[i];
+        if (sv->b_lo[i] > viol) viol = sv->b_lo[i];
+        if (sv->b_up[i] != sv->b_up[i] || sv->b_lo[i] != sv->b_lo[i]) viol = BKC_INF;  /* NaN: solve */
+    }
+    if (viol <= ws->primal_tol) {  /* the unconstrained plan holds every row: the optimum */
+        ws->n_last[c] = 0;
+        for (i = 0; i < BKC_NV; i++) V[i] = ws->V_free[i];
+        return BKC_EXIT_OPTIMAL;
     }
     start = bkc_warm_start(ws, c, slot, &k, &it);
     if (start != 1) {
