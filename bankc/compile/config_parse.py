@@ -5,7 +5,7 @@ function per table.
    (JSON Schema 2020-12, the ``jsonschema`` package): known keys, types, enums.
 2. :func:`build_config`: the semantics of each table (ranges, finiteness, matrix
    properties, cross-field rules such as "the rotors must hover"), with the field checks of
-   :mod:`bankc.compile.config_checks`, into the dataclasses of :mod:`bankc.compile.config`.
+   :mod:`bankc.compile.config_checks`, into the dataclasses of :mod:`bankc.compile.config_types`.
 
 Every failure is a :class:`bankc.errors.ConfigError` naming the dotted field path.
 Defaults are filled in here.
@@ -13,13 +13,15 @@ Defaults are filled in here.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import replace
+from importlib import resources
 
 import numpy as np
 
 from bankc.compile import config_checks as checks
-from bankc.compile.config import (
+from bankc.compile.config_types import (
     BuildConfig,
     EnvelopeConfig,
     GapConfig,
@@ -28,12 +30,11 @@ from bankc.compile.config import (
     SwitchingConfig,
     UncertaintyConfig,
     VehicleConfig,
-    config_schema,
 )
 from bankc.errors import ConfigError
 from bankc.format import LAM_RANGE, MIN_GRID_SPACING, SWITCHING_MODES
 
-__all__ = ["check_schema", "build_config"]
+__all__ = ["check_schema", "build_config", "config_schema"]
 
 
 def build_config(d: dict, source: str) -> BuildConfig:
@@ -284,6 +285,12 @@ def _uncertainty(u: dict, vehicle: VehicleConfig) -> UncertaintyConfig:
                 f"must lie strictly between {vehicle.rotor_speed_min:g} and "
                 f"{vehicle.rotor_speed_max:g} rad/s")
     return cfg
+
+
+def config_schema() -> dict:
+    """The JSON Schema of the build config (``schemas/build-config.schema.json``)."""
+    text = resources.files("bankc.data").joinpath("build-config.schema.json").read_text("utf-8")
+    return json.loads(text)
 
 
 def check_schema(data: dict) -> None:
