@@ -3,9 +3,9 @@
 This module is the contract between the writer (``bankc.compile.write``) and the
 reader (``bankc.runtime.read``); both import it and nothing else defines a key.
 It imports numpy only. The prose version is ``schemas/bank-format.md``; the
-machine-readable one is ``schemas/bank.schema.json`` (generated from
-:data:`LAYOUT` by ``python -m bankc.format`` and checked by a test; the generator and the
-file walk it validates, :func:`manifest`, are :mod:`bankc.format_schema`).
+machine-readable one is ``schemas/bank.schema.json``, generated from :data:`LAYOUT` by
+:mod:`bankc.format_schema` (``python -m bankc.format_schema``; a test keeps the file equal),
+which also holds the file walk the schema validates (``manifest``).
 
 Symbols: ``M`` grid models, ``Mr`` representatives (controllers, the paper's M'),
 ``N`` horizon, ``NB`` free moves (move blocks; N without blocking), ``n = 6`` states,
@@ -376,27 +376,3 @@ def canonical_digest(values: dict, paths=None) -> str:
         h.update(len(payload).to_bytes(8, "little"))
         h.update(payload)
     return h.hexdigest()
-
-
-#: Names kept here for their old importers, defined in :mod:`bankc.format_schema` (the file's
-#: structure as JSON and the JSON Schema of it), which imports this module: loaded on first use.
-_SCHEMA_NAMES = ("manifest", "json_schema", "SYMBOLS", "DTYPE_KINDS", "MANIFEST_MAX_ENTRIES",
-                 "MANIFEST_MAX_DEPTH")
-
-
-def __getattr__(name: str):
-    if name in _SCHEMA_NAMES:
-        from bankc import format_schema
-
-        return getattr(format_schema, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(list(globals()) + list(_SCHEMA_NAMES))
-
-
-if __name__ == "__main__":  # pragma: no cover
-    from bankc.format_schema import json_schema
-
-    print(json.dumps(json_schema(), indent=2))

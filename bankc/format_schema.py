@@ -1,12 +1,14 @@
 """A bank file's structure as JSON (:func:`manifest`) and the JSON Schema it must satisfy
-(:func:`json_schema`, written to ``schemas/bank.schema.json`` by ``python -m bankc.format``).
+(:func:`json_schema`, written to ``schemas/bank.schema.json`` by ``python -m bankc.format_schema``).
 
 Both derive from :data:`bankc.format.LAYOUT`; ``bankc inspect --validate``
-(:mod:`bankc.review.schema`) checks the one against the other. The names are also
-importable from :mod:`bankc.format`, where they were first.
+(:mod:`bankc.review.schema`) checks the one against the other. This module imports
+:mod:`bankc.format`, never the other way round.
 """
 
 from __future__ import annotations
+
+import json
 
 import numpy as np
 
@@ -283,7 +285,7 @@ def json_schema() -> dict:
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "$id": f"https://bankc.invalid/schemas/bank/{FORMAT_VERSION}/bank.schema.json",
         "title": f"bankc bank manifest, format {FORMAT_NAME} {FORMAT_VERSION}",
-        "description": "Validates bankc.format.manifest(file): the structure of an HDF5 bank (no data). "
+        "description": "Validates bankc.format_schema.manifest(file): the structure of an HDF5 bank (no data). "
                        "Keys of 'paths' are HDF5 paths: '/g/d' an object, '/g@a' an attribute.",
         "type": "object",
         "required": ["root_attributes", "paths"],
@@ -297,3 +299,7 @@ def json_schema() -> dict:
             "group", "dataset", "attribute", "soft_link", "external_link", "user_link", "datatype",
             "unreadable"]}}}},
     }
+
+
+if __name__ == "__main__":  # pragma: no cover
+    print(json.dumps(json_schema(), indent=2))

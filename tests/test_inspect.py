@@ -12,6 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from bankc import format as fmt
+from bankc import format_schema
 from bankc import gap as gapmod
 from bankc import review as rv
 from bankc.cli import app
@@ -128,8 +129,8 @@ def test_public_api_of_the_review_package():
 
 def test_schema_file_is_the_generated_layout():
     text = (REPO / "schemas" / "bank.schema.json").read_text("utf-8")
-    assert json.loads(text) == fmt.json_schema()
-    assert text == json.dumps(fmt.json_schema(), indent=2) + "\n"  # byte-stable regeneration
+    assert json.loads(text) == format_schema.json_schema()
+    assert text == json.dumps(format_schema.json_schema(), indent=2) + "\n"  # byte-stable regeneration
     paths = json.loads(text)["properties"]["paths"]["properties"]
     assert "/controllers/health_spectral_radius" in paths and "/gap/matrix" in paths
 
@@ -150,7 +151,7 @@ def test_committed_banks_manifests_validate(name):
     import jsonschema
 
     schema = json.loads((REPO / "schemas" / "bank.schema.json").read_text("utf-8"))
-    manifest = fmt.manifest(REPO / "banks" / f"{name}.h5")
+    manifest = format_schema.manifest(REPO / "banks" / f"{name}.h5")
     json.dumps(manifest)  # JSON-ready
     jsonschema.Draft202012Validator(schema).validate(manifest)
     assert manifest["paths"]["/gap/matrix"]["fletcher32"] is True
@@ -164,7 +165,7 @@ def test_manifest_reads_no_data_and_follows_no_links(tmp_path):
         f["soft"] = h5py.SoftLink("/nowhere")
         f["ext"] = h5py.ExternalLink("/etc/passwd", "/x")
         f.create_dataset("huge", shape=(2**40,), dtype="f8", chunks=(2**20,))
-    m = fmt.manifest(path)
+    m = format_schema.manifest(path)
     assert m["paths"]["/soft"] == {"kind": "soft_link", "target": "/nowhere"}
     assert m["paths"]["/ext"]["kind"] == "external_link"
     assert m["paths"]["/loop/self"]["seen_before"] is True and m["paths"]["/huge"]["shape"] == [2**40]

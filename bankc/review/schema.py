@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from bankc import format as fmt
+from bankc import format_schema
 from bankc.errors import BankError
 from bankc.review.checks import LAYOUT_RANK, Problem, review
 from bankc.review.view import BankView, open_bank
@@ -140,7 +141,7 @@ def _locate(where: list, missing: bool, manifest: dict) -> tuple:
 def validate(path, schema=None, trust=None) -> Validation:
     """Check a bank against the schema, its checksums, its digest and itself.
 
-    In order: the :func:`bankc.format.manifest` of the file (its structure, no data) must
+    In order: the :func:`bankc.format_schema.manifest` of the file (its structure, no data) must
     validate against the JSON Schema file (``jsonschema``, draft 2020-12): required paths,
     dtype kinds, shapes, ``units``, fletcher32 and the root attributes; the first problem
     names the HDF5 path of the first failing element. Then
@@ -154,7 +155,7 @@ def validate(path, schema=None, trust=None) -> Validation:
         The bank.
     schema : str or os.PathLike, optional
         Schema file (default :func:`schema_path`, else the built-in
-        :func:`bankc.format.json_schema`).
+        :func:`bankc.format_schema.json_schema`).
     trust : optional
         Trusted public keys, as :func:`bankc.runtime.read.load_bank`'s ``trust``.
 
@@ -168,7 +169,7 @@ def validate(path, schema=None, trust=None) -> Validation:
     if unusable is not None:
         return Validation(file, label, [unusable])
     try:
-        manifest = fmt.manifest(file) if os.path.isfile(file) else None
+        manifest = format_schema.manifest(file) if os.path.isfile(file) else None
     except (OSError, KeyError, ValueError, RuntimeError, TypeError):
         manifest = None  # not a readable HDF5 file: load_bank names the reason below
     if manifest is not None and manifest["root_attributes"].get(fmt.ATTR_FORMAT) != fmt.FORMAT_NAME:
@@ -190,7 +191,7 @@ def _read_schema(schema) -> tuple[str, dict | None, Problem | None]:
     import jsonschema
 
     if schema is None:
-        return "<built-in>", fmt.json_schema(), None
+        return "<built-in>", format_schema.json_schema(), None
     label = os.fspath(schema)
     try:
         doc = json.loads(Path(schema).read_text("utf-8"))
@@ -199,5 +200,5 @@ def _read_schema(schema) -> tuple[str, dict | None, Problem | None]:
         return label, None, Problem(None, f"schema {label} unreadable: {exc}")
     except jsonschema.SchemaError as exc:
         return label, None, Problem(None, f"schema {label} is not a JSON Schema: {exc.message}; "
-                                    "regenerate it with: python -m bankc.format > schemas/bank.schema.json")
+                                    "regenerate it with: python -m bankc.format_schema > schemas/bank.schema.json")
     return label, doc, None
