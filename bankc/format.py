@@ -115,6 +115,9 @@ NU = 3  # inputs [tau_x, tau_y, tau_z]
 #: (the paper); "models" also blends the prediction models A, B; "moves" blends the first
 #: moves of the two controllers' own QPs (:mod:`bankc.runtime.softswitch`).
 SWITCHING_MODES = ("weights", "models", "moves")
+#: Input-row rules (``/controllers@input_limits``): "rotor" (1.2) recomputes the rows' bounds
+#: for the commanded thrust; "fixed" (or absent, 1.0/1.1) keeps the stored bounds.
+INPUT_LIMITS = ("fixed", "rotor")
 #: Closest two values of a grid axis may lie (rad): the selector's O(1) index arithmetic
 #: divides by the spacing (0.2 arc-seconds, far below any attitude grid).
 MIN_GRID_SPACING = 1e-6

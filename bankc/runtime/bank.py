@@ -23,13 +23,11 @@ import numpy as np
 
 from bankc import format as fmt
 from bankc.errors import BankFormatError
-from bankc.format import SWITCHING_MODES
+from bankc.format import INPUT_LIMITS, SWITCHING_MODES
 from bankc.quadrotor import GRAVITY, Rotors
+from bankc.runtime.checks import validate
 
 __all__ = ["Bank", "SWITCHING_MODES", "INPUT_LIMITS"]
-
-#: Input-row rules: "rotor" (1.2) recomputes the rows' bounds for a commanded thrust.
-INPUT_LIMITS = ("fixed", "rotor")
 
 MEMORY = "<memory>"
 
@@ -139,8 +137,6 @@ class Bank(_LayoutFields):
     check_served: InitVar[bool] = True
 
     def __post_init__(self, check_served: bool = True):
-        from bankc.runtime.checks import validate
-
         put = object.__setattr__
         put(self, "file", str(self.file))
         for name, item in fmt.BY_FIELD.items():

@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from bankc import format as fmt
-from bankc.format import MIN_GRID_SPACING
+from bankc.format import INPUT_LIMITS, MIN_GRID_SPACING, SWITCHING_MODES
 from bankc.quadrotor import jacobians, zoh
 
 __all__ = ["CAPS", "MAX_HESSIAN", "MAX_CLOSED_LOOP_RADIUS", "MIN_GRID_SPACING", "beyond_caps",
@@ -145,8 +145,6 @@ def _finite(b) -> None:
 
 def _scalars(b) -> None:
     """Sample time, switching settings, kinds, and the vehicle's physical values."""
-    from bankc.runtime.bank import INPUT_LIMITS, SWITCHING_MODES
-
     for name in ("sample_time", "lam", "hysteresis", "mass", "arm_length", "k_thrust", "k_torque",
                  "rotor_speed_min", "rotor_speed_max"):
         if not math.isfinite(getattr(b, name)):
