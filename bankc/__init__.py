@@ -27,7 +27,7 @@ Two chains, one module per stage::
 Importing ``bankc`` imports nothing heavy; ``bankc.build`` is loaded on first use.
 """
 
-__version__ = "0.2.0"
+from bankc._version import __version__
 
 __all__ = ["__version__", "build"]
 

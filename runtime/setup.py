@@ -10,7 +10,7 @@ from setuptools import setup
 from setuptools.command.build_py import build_py
 
 #: Modules of the top-level ``bankc`` package that ``import bankc.runtime`` loads.
-RUNTIME_MODULES = ("__init__", "errors", "format", "mpc", "quadrotor")
+RUNTIME_MODULES = ("__init__", "_version", "errors", "format", "mpc", "quadrotor")
 
 
 class RuntimeModulesOnly(build_py):

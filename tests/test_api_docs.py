@@ -73,4 +73,4 @@ def test_license_and_typing_marker_ship():
     assert (ROOT / "bankc" / "py.typed").is_file()
     assert "py.typed" in project["tool"]["setuptools"]["package-data"]["bankc"]
     assert project["project"]["dynamic"] == ["version"]
-    assert project["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "bankc.__version__"}
+    assert project["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "bankc._version.__version__"}

@@ -148,10 +148,10 @@ def provenance() -> dict:
     """Library versions and build time (not part of the content digest)."""
     import h5py
 
-    import bankc
+    from bankc._version import __version__
 
     return {
-        "bankc_version": bankc.__version__,
+        "bankc_version": __version__,
         "numpy_version": np.__version__,
         "h5py_version": h5py.__version__,
         "hdf5_version": h5py.version.hdf5_version,
