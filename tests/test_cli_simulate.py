@@ -210,7 +210,7 @@ def test_table_shows_table_one_extra_metrics_and_progress(bank):
                             "--json").stdout)
     out = res.stdout
     for label in ("phi [deg]", "theta [deg]", "psi [deg]", "tau_x [N m]", "tau_y [N m]",
-                  "tau_z [N m]", "settle max [s]", "step median [ms]", "step p99 [ms]",
+                  "tau_z [N m]", "settle max [s]", "step median [us]", "step p99 [us]",
                   "pred err N [deg]", "settling time to the 2 deg band", "largest overshoot",
                   "residual error at the end", "(30, 0, 0)", "(0, 30, 0)"):
         assert label in out, label

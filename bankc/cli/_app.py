@@ -101,8 +101,50 @@ def _interrupted() -> typer.Exit:
     return typer.Exit(EXIT_INTERRUPTED)
 
 
+def _plain_params(params: list) -> list:
+    """Help as click writes it: an argument by its name in capitals (``BANK``), a flag with no
+    value type (it takes none). typer would show ``{bank}`` and ``<bool>``."""
+    for p in params:
+        if p.metavar is not None:
+            continue
+        if isinstance(p, typer.core.TyperArgument):
+            p.metavar = p.name.upper()
+        elif getattr(p, "is_flag", False):
+            p.metavar = ""  # the type column stays empty
+    return params
+
+
+class _Command(typer.core.TyperCommand):
+    """Every command: :func:`_plain_params`, and the usage line in click's form
+    (``[OPTIONS] A B``, an optional argument in brackets, a repeated one with ``...``)."""
+
+    def get_params(self, ctx):
+        return _plain_params(super().get_params(ctx))
+
+    def collect_usage_pieces(self, ctx):
+        pieces = [self.options_metavar] if self.options_metavar else []
+        for p in self.get_params(ctx):
+            if isinstance(p, typer.core.TyperArgument):
+                name = p.metavar + ("..." if p.nargs != 1 else "")
+                pieces.append(name if p.required else f"[{name}]")
+            else:
+                pieces.extend(p.get_usage_pieces(ctx))
+        return pieces
+
+
+class _Typer(typer.Typer):
+    """``app.command`` makes a :class:`_Command` unless told otherwise."""
+
+    def command(self, *args, cls=None, **kwargs):
+        return super().command(*args, cls=cls or _Command, **kwargs)
+
+
 class _Group(typer.core.TyperGroup):
-    """The root command group: turns Ctrl-C inside any command into :func:`_interrupted`."""
+    """The root command group: turns Ctrl-C inside any command into :func:`_interrupted`;
+    its own options as :func:`_plain_params` shows them."""
+
+    def get_params(self, ctx):
+        return _plain_params(super().get_params(ctx))
 
     def invoke(self, ctx):
         from bankc import interrupts
@@ -162,7 +204,7 @@ def _show_version(value: bool) -> None:
         raise typer.Exit()
 
 
-app = typer.Typer(
+app = _Typer(
     name="bankc",
     cls=_Group,
     no_args_is_help=True,

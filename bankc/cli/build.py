@@ -10,6 +10,7 @@ from typing import Optional
 import typer
 
 from bankc.cli._app import app, progress_enabled
+from bankc.compile.reduce import METHODS
 
 
 def _table(summary: dict) -> str:
@@ -84,7 +85,7 @@ def build_command(
     solver: Optional[str] = typer.Option(None, help="Override gap.solver: sdp | hamiltonian."),
     threshold: Optional[float] = typer.Option(None, help="Override gap.threshold, in (0, 1)."),
     metric: Optional[str] = typer.Option(None, help="Override gap.metric: nugap | gap."),
-    method: Optional[str] = typer.Option(None, help="Override reduction.method: exact | greedy | sequential."),
+    method: Optional[str] = typer.Option(None, help=f"Override reduction.method: {' | '.join(METHODS)}."),
     prune: Optional[bool] = typer.Option(None, "--prune/--no-prune",
                                          help="Override gap.prune: skip pairs the triangle inequality rules out."),
     executor: str = typer.Option("local", help="Where the gap pairs are solved: local | dask."),

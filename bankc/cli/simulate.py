@@ -64,7 +64,7 @@ def report_table(report: dict) -> str:
             f" ({report['n_controllers']} controllers, N = {report['horizon']}, "
             f"Ts = {1e3 * report['sample_time_s']:g} ms, MMPC mode {report['mode']}, "
             f"lambda {report['lam']:g})")
-    lines = [head, "", "Table I: RMS errors [deg] and torques [N m]; compute time per step [ms]",
+    lines = [head, "", "Table I: RMS errors [deg] and torques [N m]; compute time per step [us]",
              format_table(metrics)]
     rows = [("pred err N [deg]", "angle_rms_deg"), ("pred max N [deg]", "angle_max_deg"),
             ("pred err N [deg/s]", "rate_rms_deg_s")]

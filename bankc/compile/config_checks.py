@@ -39,7 +39,7 @@ def positive(path: str, value) -> float:
 def enum(path, value, allowed):
     """``value`` must be one of ``allowed``."""
     if value not in allowed:
-        raise ConfigError(path, f"must be one of {list(allowed)}, got {value!r}")
+        raise ConfigError(path, f"must be one of {', '.join(map(str, allowed))}, got {value!r}")
 
 
 def open_unit(path, value):

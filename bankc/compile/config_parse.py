@@ -314,7 +314,7 @@ def check_schema(data: dict) -> None:
         missing = err.message.split("'")[1] if "'" in err.message else err.message
         raise ConfigError(f"{path}.{missing}" if path else missing, "required key is missing")
     if err.validator == "enum":
-        raise ConfigError(path, f"must be one of {err.validator_value}, got {_shown(err.instance)}")
+        raise ConfigError(path, f"must be one of {', '.join(map(str, err.validator_value))}, got {_shown(err.instance)}")
     if err.validator in ("type", "oneOf", "$ref"):
         raise ConfigError(path, f"wrong type: got {_shown(err.instance)}; expected {_expect(err.schema)}")
     raise ConfigError(path, err.message)

@@ -14,6 +14,7 @@ import numpy as np
 
 from bankc.compile import config_checks as checks
 from bankc.compile import config_toml
+from bankc.compile.reduce import METHODS
 from bankc.quadrotor import GRAVITY, Rotors
 
 __all__ = [
@@ -216,8 +217,8 @@ class UncertaintyConfig:
         return np.column_stack([ii.ravel(), mm.ravel()])
 
 
-#: Values of ``reduction.method``.
-REDUCTION_METHODS = ("exact", "greedy", "sequential", "none")
+#: Values of ``reduction.method``: the methods of :mod:`bankc.compile.reduce`.
+REDUCTION_METHODS = METHODS
 
 
 @dataclass(frozen=True)

@@ -391,7 +391,7 @@ class GapMatrixOptions:
 
     def __post_init__(self):
         if self.executor not in EXECUTORS:
-            raise ConfigError("executor", f"must be one of {list(EXECUTORS)}, got {self.executor!r}")
+            raise ConfigError("executor", f"must be one of {', '.join(EXECUTORS)}, got {self.executor!r}")
         if self.prune and self.threshold is None:
             raise ValueError("prune=True needs the threshold")
 

@@ -393,7 +393,7 @@ def reduce_bank(gap_matrix: np.ndarray, threshold: float, method: str = "exact",
     if D.ndim != 2 or D.shape[0] != D.shape[1] or D.shape[0] % S:
         raise ValueError(f"gap matrix of shape {D.shape} does not hold {S} scenarios per point")
     if method not in METHODS:
-        raise ValueError(f"reduction method must be one of {METHODS}, got {method!r}")
+        raise ValueError(f"reduction method must be one of {', '.join(METHODS)}, got {method!r}")
     W = worst_case(D, S)
     M, K = W.shape
     own_model = np.arange(M) * S + np.argmin(W.reshape(M, M, S)[np.arange(M), np.arange(M)], axis=1)

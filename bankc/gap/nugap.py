@@ -63,7 +63,7 @@ class NugapInfo:
 def check_options(solver, tol):
     """Refuse an unknown ``solver`` or a relative accuracy ``tol`` outside (0, 1e-2) (ValueError)."""
     if solver not in SOLVERS:
-        raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+        raise ValueError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
     if not isinstance(tol, numbers.Real) or not (0.0 < float(tol) < 1e-2):
         raise ValueError(f"tol must be a relative accuracy in (0, 1e-2), got {tol!r}")
 

@@ -12,6 +12,7 @@ from bankc import format_schema
 from bankc.errors import BankError
 from bankc.review.checks import LAYOUT_RANK, Problem, review
 from bankc.review.view import BankView, open_bank
+from bankc.runtime.read import foreign_format
 
 __all__ = ["Validation", "validate", "schema_path"]
 
@@ -69,7 +70,7 @@ def _schema_message(key, field, value, entry, error) -> str:
         return "required element missing" if key is not None and key.startswith("/") else \
             f"{error.message}"
     if key == f"/@{fmt.ATTR_FORMAT}" and field == "value":
-        return f"not a bankc bank: format is {value!r}, expected {fmt.FORMAT_NAME!r}"
+        return foreign_format(value)
     if field == "value":
         return f"root attribute value {value!r}: {error.message}"
     if field == "kind":

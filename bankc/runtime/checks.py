@@ -154,13 +154,13 @@ def _scalars(b) -> None:
     if not fmt.LAM_RANGE[0] <= b.lam <= fmt.LAM_RANGE[1]:
         b.bad("lam", f"lambda must lie in [0, 1], got {b.lam}")
     if b.mode not in SWITCHING_MODES:
-        b.bad("mode", f"switching mode must be one of {SWITCHING_MODES}, got {b.mode!r}")
+        b.bad("mode", f"switching mode must be one of {', '.join(SWITCHING_MODES)}, got {b.mode!r}")
     if not 0.0 <= b.hysteresis < 0.5 * math.pi:
         b.bad("hysteresis", f"hysteresis must lie in [0, pi/2) rad, got {b.hysteresis}")
     if b.envelope_kind not in ("grid", "list"):
         b.bad("envelope_kind", f"envelope kind must be 'grid' or 'list', got {b.envelope_kind!r}")
     if b.input_limits not in INPUT_LIMITS:
-        b.bad("input_limits", f"input limits must be one of {INPUT_LIMITS}, got {b.input_limits!r}")
+        b.bad("input_limits", f"input limits must be one of {', '.join(INPUT_LIMITS)}, got {b.input_limits!r}")
     for name in ("mass", "arm_length", "k_thrust", "k_torque", "rotor_speed_max"):
         if not getattr(b, name) > 0:
             b.bad(name, f"{name} must be > 0, got {getattr(b, name)}")

@@ -263,13 +263,20 @@ def _text_attr(h5, name: str):
     return value.decode("utf-8", "replace") if isinstance(value, bytes) else value
 
 
+def foreign_format(name) -> str:
+    """What a file whose root attribute ``format`` is ``name`` (None: absent) is, in words."""
+    if name is None:
+        return (f"not a bankc bank: it has no root attribute '{fmt.ATTR_FORMAT}' (a bank's is "
+                f"'{fmt.FORMAT_NAME}')")
+    return f"not a bankc bank: format is '{name}', expected '{fmt.FORMAT_NAME}'"
+
+
 def _format_version(file: str, h5, at: _At) -> str:
     """The root's format name and "MAJOR.MINOR" version, checked (a newer minor warns)."""
     at.key = f"/@{fmt.ATTR_FORMAT}"
     name = _text_attr(h5, fmt.ATTR_FORMAT)
     if name != fmt.FORMAT_NAME:
-        raise BankFormatError(file, f"not a bankc bank: format is {name!r}, expected "
-                              f"{fmt.FORMAT_NAME!r}", key=at.key)
+        raise BankFormatError(file, foreign_format(name), key=at.key)
     at.key = f"/@{fmt.ATTR_VERSION}"
     if fmt.ATTR_VERSION not in h5.attrs:
         raise BankFormatError(file, "format version missing", key=at.key)

@@ -238,8 +238,8 @@ def format_table(metrics: dict) -> str:
     for key, label in optional:
         if any(key in m for m in metrics.values()):
             rows.append((label, lambda m, key=key: m.get(key, float("nan"))))
-    rows += [("step median [ms]", lambda m: m["compute_ms_median"]),
-             ("step p99 [ms]", lambda m: m["compute_ms_p99"])]
+    rows += [("step median [us]", lambda m: 1e3 * m["compute_ms_median"]),  # the docs' unit
+             ("step p99 [us]", lambda m: 1e3 * m["compute_ms_p99"])]
     width = max(10, *(len(n) for n in names))
     lines = ["".join([f"{'':<18}"] + [f"{n:>{width + 2}}" for n in names])]
     for label, get in rows:
