@@ -460,7 +460,7 @@ def _readme_findings(f: dict, study: dict | None) -> list:
           f"{f['info']['yaw_weight']:g}, each chosen by a rule committed before the runs."]
     if study and "rules" in study:
         c = study["rules"]["choice"]
-        L += ["", f"* **Reduction rule**: {len(c['passing'])} of {len(c['verdicts']) - 1} rules met issue 12's "
+        L += ["", f"* **Reduction rule**: {len(c['passing'])} of {len(c['verdicts']) - 1} rules met the study's "
               f"acceptance; `{c['rule']}` has the fewest controllers. The paper's rule as is fails it: "
               + "; ".join(txt for k, (ok, txt) in c["verdicts"]["paper"].items() if not ok)
               + " against the unreduced grid."]

@@ -1,4 +1,4 @@
-"""The measurements behind the recommended bank (issue 12), one stage at a time.
+"""The measurements behind the recommended bank, one stage at a time.
 
     python examples/study.py rules         # reduction rules on the tuned vehicle, 11 x 11 grid
     python examples/study.py horizon       # N in {5, 10, 20, 40} x yaw weight {1, 0.4}

@@ -1,4 +1,4 @@
-"""The study's rules and constants, each with its argument, fixed before any run (issue 12).
+"""The study's rules and constants, each with its argument, fixed before any run.
 
 **Grid.** ``examples/tuned-odd.toml``: the tuned vehicle and weights (realistic kQ, Q =
 diag(1e4, 1e4, 1e4, 50, 50, 50), P = DARE, R = I, N = 5) on an 11 x 11 grid over +-60 deg,
@@ -14,7 +14,7 @@ nu-gap cover at delta_th = 0.2):
 * ``cap12`` / ``cap24``: a point may be served only by a representative at most one /
   two grid spacings away (:data:`CAPS_DEG`, derived from the base grid). One spacing
   lets each point be served by itself or an axis neighbour; two add the diagonal
-  neighbours (17 deg) and the second axis neighbours. The issue's defect was hover flown
+  neighbours (17 deg) and the second axis neighbours. The defect to remove was hover flown
   by a model 21 deg away whose kinematics row reads phi_dot = p - 0.36 r (tan 20 deg):
   one spacing bounds that coupling at tan 12 deg = 0.21, two at tan 24 deg = 0.45.
 * ``slow2``: closed-loop quality edges (``max_slowdown``): a representative may serve a
@@ -31,8 +31,8 @@ nu-gap cover at delta_th = 0.2):
   crosses back with probability ~0.1 % per sample).
 * combinations of these, and ``none``: no reduction (121 controllers), the reference.
 
-**Acceptance** (issue 12), checked by :func:`acceptance`: scenario-1 error norm MMPC <=
-LMPC; helix position RMS (whole run, the issue's measure) MMPC <= 1.05 x LMPC; no
+**Acceptance**, checked by :func:`acceptance`: scenario-1 error norm MMPC <=
+LMPC; helix position RMS (whole run) MMPC <= 1.05 x LMPC; no
 chattering episode (a pair of controllers alternating within 0.1 s for more than 3
 switches) in either scenario; MMPC within 5 % of the unreduced grid's MMPC on both
 (scenario-1 error norm and helix position RMS no more than 5 % above; being better is

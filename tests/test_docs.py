@@ -16,11 +16,10 @@ PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 #: Longest front page, in lines.
 README_MAX_LINES = 200
 
-#: Generated pages whose generator still writes project history, with the generator to fix.
-HISTORY_IN_GENERATOR = {
-    "docs/study.md": "examples/study.py",
-    "docs/results-summary.md": "examples/results_page.py (readme_snippet)",
-}
+#: The scripts that write generated pages (docs/study.md, docs/results.md, the results summary):
+#: what they print must not name project history either, or the next render brings it back.
+PAGE_GENERATORS = ["examples/study.py", "examples/study_rules.py", "examples/study_page.py",
+                   "examples/results.py", "examples/results_page.py"]
 
 #: Words that tell how the project was made rather than what it does.
 HISTORY = [
@@ -110,14 +109,13 @@ def _history(page: Path) -> list[str]:
             for rx in HISTORY for m in rx.finditer(line)]
 
 
-@pytest.mark.parametrize("page", [p for p in PAGES if _name(p) not in HISTORY_IN_GENERATOR], ids=_name)
+@pytest.mark.parametrize("page", PAGES, ids=_name)
 def test_no_page_tells_project_history(page):
     found = _history(page)
     assert not found, found
 
 
-@pytest.mark.parametrize("page", [ROOT / n for n in HISTORY_IN_GENERATOR], ids=_name)
-@pytest.mark.xfail(strict=True, reason="the page's generator writes project history: fix it there")
-def test_generated_pages_tell_no_project_history(page):
-    found = _history(page)
-    assert not found, (found, f"fix {HISTORY_IN_GENERATOR[_name(page)]} and regenerate")
+@pytest.mark.parametrize("script", [ROOT / n for n in PAGE_GENERATORS], ids=_name)
+def test_page_generators_write_no_project_history(script):
+    found = _history(script)
+    assert not found, found
