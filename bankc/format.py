@@ -3,9 +3,9 @@
 This module is the contract between the writer (``bankc.compile.write``) and the
 reader (``bankc.runtime.read``); both import it and nothing else defines a key.
 It imports numpy only. The prose version is ``schemas/bank-format.md``; the
-machine-readable one is ``schemas/bank.schema.json`` (generated from
-:data:`LAYOUT` by ``python -m bankc.format`` and checked by a test; the generator and the
-file walk it validates, :func:`manifest`, are :mod:`bankc.format_schema`).
+machine-readable one is ``schemas/bank.schema.json``, generated from :data:`LAYOUT` by
+:mod:`bankc.format_schema` (``python -m bankc.format_schema``; a test keeps the file equal),
+which also holds the file walk the schema validates (``manifest``).
 
 Symbols: ``M`` grid models, ``Mr`` representatives (controllers, the paper's M'),
 ``N`` horizon, ``NB`` free moves (move blocks; N without blocking), ``n = 6`` states,
@@ -115,6 +115,9 @@ NU = 3  # inputs [tau_x, tau_y, tau_z]
 #: (the paper); "models" also blends the prediction models A, B; "moves" blends the first
 #: moves of the two controllers' own QPs (:mod:`bankc.runtime.softswitch`).
 SWITCHING_MODES = ("weights", "models", "moves")
+#: Input-row rules (``/controllers@input_limits``): "rotor" (1.2) recomputes the rows' bounds
+#: for the commanded thrust; "fixed" (or absent, 1.0/1.1) keeps the stored bounds.
+INPUT_LIMITS = ("fixed", "rotor")
 #: Closest two values of a grid axis may lie (rad): the selector's O(1) index arithmetic
 #: divides by the spacing (0.2 arc-seconds, far below any attitude grid).
 MIN_GRID_SPACING = 1e-6
@@ -376,27 +379,3 @@ def canonical_digest(values: dict, paths=None) -> str:
         h.update(len(payload).to_bytes(8, "little"))
         h.update(payload)
     return h.hexdigest()
-
-
-#: Names kept here for their old importers, defined in :mod:`bankc.format_schema` (the file's
-#: structure as JSON and the JSON Schema of it), which imports this module: loaded on first use.
-_SCHEMA_NAMES = ("manifest", "json_schema", "SYMBOLS", "DTYPE_KINDS", "MANIFEST_MAX_ENTRIES",
-                 "MANIFEST_MAX_DEPTH")
-
-
-def __getattr__(name: str):
-    if name in _SCHEMA_NAMES:
-        from bankc import format_schema
-
-        return getattr(format_schema, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(list(globals()) + list(_SCHEMA_NAMES))
-
-
-if __name__ == "__main__":  # pragma: no cover
-    from bankc.format_schema import json_schema
-
-    print(json.dumps(json_schema(), indent=2))
