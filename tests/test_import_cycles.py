@@ -16,11 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 #: Circles known and owned elsewhere, each with the reason it is still here. The test fails
 #: when one of them is gone, too, so the entry is removed with the circle.
-KNOWN = {
-    # the C export (issue 21's work): readme.footprint_lines imports library.kib, library
-    # imports readme to write the README; kib belongs in one of them or in render
-    ("bankc.export.library", "bankc.export.readme"),
-}
+KNOWN: set = set()
 
 
 def module_files(package_dir: Path) -> dict[str, Path]:

@@ -15,7 +15,6 @@ Nothing else is needed: ``cc -std=c99 -O2 -c DIR/*.c`` builds it (no include pat
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -226,7 +225,3 @@ def _write_library(out: Path, prefix: str, precision: str, bank: Bank, k: Consta
     emit("bkc_data.c", render.data_source(k, digest[0], precision == "single"))
     return files
 
-
-def kib(n: float) -> str:
-    """Bytes as KiB with one decimal."""
-    return f"{n / 1024.0:.1f} KiB" if math.isfinite(n) else "n/a"

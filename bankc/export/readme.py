@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import textwrap
 
 from bankc.export import render
@@ -10,6 +11,11 @@ __all__ = ["readme", "makefile", "example", "footprint_lines"]
 
 #: Flags the export is checked with (tests/test_export_c.py); the README recommends them.
 STRICT_FLAGS = "-std=c99 -Wall -Wextra -Werror -pedantic"
+
+
+def kib(n: float) -> str:
+    """Bytes as KiB with one decimal."""
+    return f"{n / 1024.0:.1f} KiB" if math.isfinite(n) else "n/a"
 
 
 def example(prefix: str) -> str:
@@ -42,7 +48,6 @@ def makefile(prefix: str) -> str:
 
 def footprint_lines(result, measured: dict | None) -> list[str]:
     """Flash and RAM of the library, as lines of text."""
-    from bankc.export.library import kib
 
     big = sorted(result.data_breakdown.items(), key=lambda kv: -kv[1])[:6]
     lines = [f"flash, bank data   {kib(result.data_bytes)} ({result.data_bytes} bytes; "
