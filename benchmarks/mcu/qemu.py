@@ -404,7 +404,29 @@ def closed_loop_trace(bank_path, steps: int | None = None):
     return x, x_ref, np.where(no_thrust, 0.0, thrust), no_thrust
 
 
+def hover_trace(bank, steps: int, seed: int = 0):
+    """Steps at hover with errors of 1e-4 rad and rad/s: no row active, the steady step."""
+    rng = np.random.default_rng(seed)
+    x = rng.normal(0.0, 1e-4, (steps, 6))
+    thrust = np.full(steps, float(bank.mass) * 9.80665)
+    return x, np.zeros((steps, 6)), thrust, np.zeros(steps, bool)
+
+
+def floor_build(bank, target: str, out_dir, *, mode: str = "moves"):
+    """The harness with floor.c (the least work of an unconstrained step: V = K e and its
+    rows against their bounds) in place of the exported step, on the bank's own constants."""
+    from bankc.export import export_bank
+
+    precision = TARGETS[target].precision
+    lib = Path(out_dir) / "floor-lib"
+    export_bank(bank, lib, precision=precision, prefix="floor", mode=mode)
+    shutil.copyfile(Path(__file__).with_name("floor.c"), lib / "floor.c")
+    return toolchain.build_harness(lib, "floor", target, Path(out_dir) / f"floor-{target}",
+                                   library_cflags=["-DFLOOR_PREFIX=floor"])
+
+
 TRACES = {"envelope": lambda bank, steps, seed: make_trace(bank, steps, seed),
+          "hover": lambda bank, steps, seed: hover_trace(bank, steps, seed),
           "sweep": lambda bank, steps, seed: sweep_trace(bank, steps, thrust=False, seed=seed),
           "sweep-thrust": lambda bank, steps, seed: sweep_trace(bank, steps, thrust=True, seed=seed)}
 
@@ -556,6 +578,8 @@ def main(argv=None) -> int:
     ap.add_argument("--stack-kib", type=int, help="stack size (default 64 KiB)")
     ap.add_argument("--profile", type=int, default=0, metavar="STEPS",
                     help="also profile the first STEPS steps: instructions by library function")
+    ap.add_argument("--floor", action="store_true",
+                    help="also count floor.c (V = K e and its rows against their bounds) on the trace")
     ap.add_argument("--keep", help="keep the exports and builds in this folder")
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per QEMU run")
     args = ap.parse_args(argv)
@@ -631,6 +655,12 @@ def main(argv=None) -> int:
             kinds = step_kinds(out["instructions"], ref)
             caps = dict(iter_limit=iter_limit, hits=int((ref["solver_status"] == "EXIT_ITERLIMIT").sum()))
             rows.append(_report(args.bank, mode, target, out, cmp, fp, steps, det, kinds, caps))
+            if args.floor:
+                fl = run_build(floor_build(bank, target, root, mode=mode), x, x_ref, thrust,
+                               no_thrust=no_thrust, timeout_s=args.timeout)
+                rows[-1]["floor"] = _stats(fl["instructions"])
+                print(f"  floor  median {rows[-1]['floor']['median']:,.0f} instructions (floor.c: "
+                      f"V = K e and its rows against their bounds, on the same trace)")
             if args.profile:
                 from benchmarks.mcu.profile import profile_build
 
