@@ -258,3 +258,20 @@ def test_a_library_without_malloc_plugs_in_and_reports_no_heap(tmp_path, target)
     assert "malloc" not in symbols and "_malloc_r" not in symbols and "_sbrk" not in symbols
     fp = toolchain.footprint(build)
     assert fp["by_role"]["workspace"]["bss"] == s["workspace_bytes"]
+
+
+@needs_qemu
+@pytest.mark.slow
+def test_the_floor_is_the_unconstrained_plan_and_the_step_does_at_least_its_work(builds, bank, tmp_path):
+    """floor.c's torque is the first move of K e (numpy, from the runtime's K of controller 0);
+    at hover no row is active, and the exported step's count is above the floor's."""
+    from bankc.runtime import MMPC
+
+    x, x_ref, thrust, no_thrust = qemu.hover_trace(bank, 20)
+    fl = qemu.run_build(qemu.floor_build(bank, "m7", tmp_path), x, x_ref, thrust, no_thrust=no_thrust)
+    K = MMPC(bank, mode="moves").workspaces[0].K
+    np.testing.assert_allclose(fl["u"], (x - x_ref) @ K[:3].T, rtol=0, atol=1e-12)
+    assert (fl["status"] == 0).all()   # every bound and rotor row holds
+    step = qemu.run_build(builds["m7"], x, x_ref, thrust, no_thrust=no_thrust)
+    assert (step["iterations"] == 0).all()
+    assert np.median(step["instructions"]) > np.median(fl["instructions"]) > 0
