@@ -119,3 +119,16 @@ def test_no_page_tells_project_history(page):
 def test_page_generators_write_no_project_history(script):
     found = _history(script)
     assert not found, found
+
+
+def test_the_c_export_page_shows_the_mcu_benchmark_s_committed_output():
+    """The MCU table of docs/c-export.md is benchmarks/results/bench_mcu.txt, pasted whole; the
+    page's figures of the recommended banks are read from it."""
+    page = (ROOT / "docs" / "c-export.md").read_text(encoding="utf-8")
+    out = (ROOT / "benchmarks" / "results" / "bench_mcu.txt").read_text(encoding="utf-8").strip()
+    assert f"```\n{out}\n```" in page
+    rows = {tuple(ln.split()[:2]): ln.split() for ln in out.splitlines() if ln.startswith("flight")}
+    m7, m4 = rows[("flight", "m7")], rows[("flight-m4", "m4")]
+    assert f"{round(float(m7[2]))} KiB of flash, {round(float(m7[3]))} KiB of RAM" in page
+    assert f"{round(float(m4[2]))} KiB of\n  flash, {round(float(m4[3]))} KiB of RAM" in page
+    assert "all targets met" in " ".join(m7) and "all targets met" in " ".join(m4)
