@@ -42,6 +42,8 @@ def _synthetic(name: str) -> Bank:
         v = bank_values(periodic=True, mixer=True, mode="moves", n_roll=6, n_pitch=3,
                         roll_deg=[-150.0, -95.0, -20.0, 35.0, 100.0, 180.0])
         v["/controllers@input_limits"] = "rotor"
+    elif name == "fixed-mixer":  # rotor rows at hover bounds ("fixed"): the polytope guard at a thrust
+        v = bank_values(periodic=True, mixer=True, mode="moves")
     elif name == "list":  # scattered points, state rows, hysteresis, mode "weights" (same weights)
         v = bank_values(periodic=True, pitch_bounds=(-1.0, 1.0), mode="weights", hysteresis=0.05)
         v["/envelope@kind"] = "list"
@@ -77,7 +79,7 @@ def test_committed_bank_steps_equal_the_python_runtime(name):
         assert total.statuses[s] > 0, (s, total.statuses)
 
 
-@pytest.mark.parametrize("name", ["periodic-rows", "nonuniform-rotor", "list"])
+@pytest.mark.parametrize("name", ["periodic-rows", "nonuniform-rotor", "fixed-mixer", "list"])
 def test_synthetic_bank_steps_equal_the_python_runtime(name):
     bank = _synthetic(name)
     t = eq.compare(bank, 4000, seed=7, settings={})
@@ -95,6 +97,11 @@ def test_synthetic_banks_cover_what_they_are_for():
     assert not np.array_equal(rows.Q[0], rows.Q[1])
     assert not Selector(rotor).fast and rotor.input_limits == "rotor"
     assert listed.envelope_kind == "list" and listed.state_rows.size and listed.hysteresis > 0
+    fixed = _synthetic("fixed-mixer")
+    assert fixed.input_limits == "fixed"
+    x = np.array([0.6, -0.5, 0.4, 5.0, -5.0, 4.0])
+    at_thrust, at_hover = (MMPC(fixed).step(x, np.zeros(3), T).u for T in (0.4 * fixed.hover_thrust, None))
+    assert not np.allclose(at_thrust, at_hover)  # the guard binds at 0.4 m g
 
 
 def test_single_precision_within_its_documented_tolerance():

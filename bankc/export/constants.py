@@ -111,12 +111,14 @@ def _qp_constants(bank: Bank, ctl, out: Constants) -> None:
 
 
 def _rotor_constants(bank: Bank, ctl, out: Constants) -> None:
-    """The input rows of the QP and the final guard, their stored bounds, and the thrust rule."""
+    """The input rows of the QP and the final guard, their stored bounds, the rotor rows (the
+    guard's polytope at a thrust for a bank that is not thrust-aware) and the thrust rule."""
     st = ctl.settings
     ni = bank.input_rows.shape[0]
     out.arrays["bkc_in_rows"] = ("real", np.asarray(bank.input_rows, float) if ni else np.zeros((1, 3)))
     out.arrays["bkc_in_lo"] = ("real", np.asarray(bank.input_min, float) if ni else np.zeros(1))
     out.arrays["bkc_in_hi"] = ("real", np.asarray(bank.input_max, float) if ni else np.zeros(1))
+    out.arrays["bkc_rotor_rows"] = ("real", np.array(st.rotor_rows))  # the guard at a thrust, "fixed" banks
     lpt, w_min, w_max, inv = st.thrust_rule
     s = out.scalars
     for name, v in (("W_MIN", w_min), ("W_MAX", w_max), ("LEVEL_PER_THRUST", lpt), ("INV_ROW_NORM", inv)):

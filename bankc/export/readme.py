@@ -127,8 +127,8 @@ def _use(result, header: dict) -> str:
     t_lo, t_hi = header["THRUST_MIN"], header["THRUST_MAX"]
     thrust_text = (f"the rotor rows' bounds follow it ({t_lo}..{t_hi} N producible); only the QP's "
                    "bounds change." if header["THRUST_AWARE"] == "1" else
-                   f"this bank (format < 1.2) keeps its hover limits; a thrust outside {t_lo}..{t_hi} N "
-                   "is reported.")
+                   f"this bank's QP keeps its stored (hover) limits and the torque is then scaled into "
+                   f"the rotor polytope at that thrust; a thrust outside {t_lo}..{t_hi} N is reported.")
     single_text = ("" if result.precision == "double" else
                    "\nSingle precision: every number is a float (no double in the step) and the "
                    "solver's default tolerances are float's (`" + p + "_default_settings`). Its "

@@ -31,8 +31,11 @@ solved QP (rows violated at most by the solver's tolerance) changes u by that to
   carry. With a bank whose ``input_limits`` is ``"rotor"`` (format 1.2) the input rows'
   bounds of every stage, and the guard's, are those of the rotor polytope at the given
   thrust (:meth:`bankc.quadrotor.Rotors.row_bounds`); only the QP's bounds change, so no
-  solver refactorizes. ``thrust=None`` keeps the stored (hover) bounds; a 1.0/1.1 bank
-  always does. A thrust the rotors cannot produce (outside ``Rotors.thrust_range``, or
+  solver refactorizes. Any other bank (``"fixed"``, formats 1.0/1.1) solves with its stored
+  rows, and the final guard then scales the torque toward 0 into the rotor polytope of
+  ``/vehicle`` at the given thrust as well, so no bank returns a torque the rotors cannot
+  make at the thrust the step was told (the status is that of the solve). ``thrust=None``
+  is the caller's statement that the thrust is hover: the stored (hover) bounds. A thrust the rotors cannot produce (outside ``Rotors.thrust_range``, or
   not finite) is replaced by the nearest producible one (hover for a non-finite one),
   status ``THRUST_OUT_OF_RANGE`` when the solve succeeds.
 * solver failure (any code the tables in :mod:`bankc.runtime.qp` map to a fallback, the
@@ -296,19 +299,22 @@ class MMPC:
                 T = thrust
             else:
                 T, thrust_bad = self._thrust(thrust)
-            if not st.thrust_aware:
-                guard = st.guard_stored
-            else:
-                if T != ss.thrust:  # Rotors.row_bound_values, inlined
-                    lpt, w_min, w_max, inv = st.thrust_rule
-                    level = T * lpt
-                    lo, hi = (w_min - level) * inv, (w_max - level) * inv
+            if T != ss.thrust:  # Rotors.row_bound_values, inlined
+                lpt, w_min, w_max, inv = st.thrust_rule
+                level = T * lpt
+                lo, hi = (w_min - level) * inv, (w_max - level) * inv
+                if st.thrust_aware:  # the QP's input rows are the rotor rows: their bounds at T
                     in_lo, in_hi = self._in_bounds
                     in_hi.fill(hi)
                     in_lo.fill(lo)
-                    ss.thrust, ss.guard_rows = T, (lo, hi)
+                else:  # the guard: the stored rows and the rotor polytope at T
+                    ss.guard_at_thrust = st.guard_stored + tuple((*g, lo, hi) for g in st.rotor_rows)
+                ss.thrust, ss.guard_rows = T, (lo, hi)
+            if st.thrust_aware:
                 guard = None  # the rotor rows at T: one (lo, hi) for all rows
                 rlo, rhi = ss.guard_rows
+            else:
+                guard = ss.guard_at_thrust
 
         if switching and st.first_moves:  # blended first moves (softswitch.FirstMoveSwitch)
             V, status, name, iters = self._solve(self.workspaces[c], rl)
@@ -339,12 +345,13 @@ class MMPC:
             status = Status.THRUST_OUT_OF_RANGE
         elif not inside:
             status = Status.OUTSIDE_ENVELOPE
-        # the last guard (module docstring): into the box, then scaled into the input rows
+        # the last guard (module docstring): into the box, then scaled into the input rows (and, for
+        # a bank that is not thrust-aware flown at a thrust, into the rotor rows at that thrust)
         lo0, lo1, lo2, hi0, hi1, hi2 = st.u_box
         u0 = u0 if lo0 <= u0 <= hi0 else (lo0 if u0 < lo0 else hi0)
         u1 = u1 if lo1 <= u1 <= hi1 else (lo1 if u1 < lo1 else hi1)
         u2 = u2 if lo2 <= u2 <= hi2 else (lo2 if u2 < lo2 else hi2)
-        if st.in_rows:
+        if guard is None or guard:  # guard (): a box-only bank without a thrust
             s = 1.0
             if guard is None:  # one (rlo, rhi) for every row
                 for g0, g1, g2 in st.in_rows:

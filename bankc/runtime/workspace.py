@@ -72,6 +72,10 @@ class Settings:
         The torque of an invalid input: 0 clipped into the box, scaled into the rows.
     thrust_aware : bool
         The rows' bounds follow the commanded thrust (``Bank.input_limits == "rotor"``).
+    rotor_rows : tuple of 4 (g0, g1, g2)
+        The unit rotor rows of eq. 3 of ``/vehicle`` (:meth:`bankc.quadrotor.Rotors.rows`):
+        with a thrust given, the final guard holds them at that thrust whatever
+        ``input_limits`` says (a "fixed" bank's stored rows are only the hover polytope).
     thrust_range : (float, float)
         What the rotors can produce, N.
     hover_thrust : float
@@ -106,6 +110,7 @@ class Settings:
     guard_stored: tuple
     u_safe: tuple
     thrust_aware: bool
+    rotor_rows: tuple
     thrust_range: tuple
     hover_thrust: float
     thrust_rule: tuple
@@ -149,6 +154,7 @@ class Settings:
             u_box=tuple(u_min + u_max), in_rows=in_rows,
             in_stored=in_stored, guard_stored=tuple((*g, lo, hi) for g, lo, hi in zip(in_rows, *in_stored)),
             u_safe=u_safe, thrust_aware=bank.input_limits == "rotor",
+            rotor_rows=tuple((float(g[0]), float(g[1]), float(g[2])) for g in rotors.rows()),
             thrust_range=rotors.thrust_range, hover_thrust=bank.hover_thrust,
             thrust_rule=(1.0 / (4.0 * rotors.k_thrust), rotors.speed_sq_bounds[0], rotors.speed_sq_bounds[1],
                          1.0 / rotors.row_norm),
@@ -272,9 +278,13 @@ class StepState:
         The QP rows' bounds: the box (fixed), the input rows (at the step's thrust), the
         state rows (per controller and step).
     thrust : float or None
-        The thrust whose bounds the input rows hold (None: the stored ones).
+        The thrust whose rotor-row bounds ``guard_rows`` holds (None: none given), the
+        input rows' too for a thrust-aware bank.
     guard_rows : (float, float)
-        Those bounds (every input row alike), for the final guard.
+        Those bounds (every rotor row alike), for the final guard.
+    guard_at_thrust : tuple of (g0, g1, g2, lo, hi)
+        A bank that is not thrust-aware, at that thrust: its stored rows and bounds and the
+        rotor rows at ``guard_rows``, all the final guard holds.
     k : int
         Index of the last step (-1 before the first).
     plan : ndarray, shape (3NB,), or None
@@ -289,6 +299,7 @@ class StepState:
     upper: np.ndarray
     thrust: float | None = None
     guard_rows: tuple = (0.0, 0.0)
+    guard_at_thrust: tuple = ()
     k: int = -1
     plan: np.ndarray | None = None
     plan_k: int = 0

@@ -710,6 +710,30 @@ static void bkc_guard(bkc_real u[BKC_NU], const bkc_real *lo, const bkc_real *hi
     }
 }
 
+/* a bank that is not thrust-aware, flown at a thrust: scaled toward 0 into the rotor rows of eq. 3
+   at that thrust as well (controller.py step), lo <= 0 <= hi */
+static void bkc_polytope(bkc_real u[BKC_NU], bkc_real lo, bkc_real hi)
+{
+    int i;
+    bkc_real s = 1, v, t;
+    for (i = 0; i < 4; i++) {
+        const bkc_real *g = bkc_rotor_rows[i];
+        v = g[0] * u[0] + g[1] * u[1] + g[2] * u[2];
+        if (v > hi) {
+            t = hi / v;
+            if (t < s) s = t;
+        } else if (v < lo) {
+            t = lo / v;
+            if (t < s) s = t;
+        }
+    }
+    if (s < 1) {
+        u[0] *= s;
+        u[1] *= s;
+        u[2] *= s;
+    }
+}
+
 static void bkc_invalid(const bkc_workspace *ws, bkc_result *res)
 {
     int i;
@@ -783,20 +807,21 @@ static int bkc_thrust_bounds(bkc_workspace *ws, int has_thrust, bkc_real thrust,
         thrust = !(thrust - thrust == 0) ? BKC_R(BKC_HOVER_THRUST)
                  : (thrust < BKC_R(BKC_THRUST_MIN) ? BKC_R(BKC_THRUST_MIN) : BKC_R(BKC_THRUST_MAX));
     }
-    if (!BKC_THRUST_AWARE) return bad;
     if (!(ws->has_thrust && thrust == ws->thrust)) {  /* Rotors.row_bound_values */
         level = thrust * BKC_LEVEL_PER_THRUST;
         b_lo = (BKC_W_MIN - level) * BKC_INV_ROW_NORM;
         b_hi = (BKC_W_MAX - level) * BKC_INV_ROW_NORM;
-        for (i = BKC_ROW_IN; i < BKC_ROW_STATE; i++) {
-            ws->upper[i] = b_hi;
-            ws->lower[i] = b_lo;
-        }
+        if (BKC_THRUST_AWARE)  /* the QP's input rows are the rotor rows: their bounds at the thrust */
+            for (i = BKC_ROW_IN; i < BKC_ROW_STATE; i++) {
+                ws->upper[i] = b_hi;
+                ws->lower[i] = b_lo;
+            }
         ws->thrust = thrust;
         ws->has_thrust = 1;
         ws->guard_lo = b_lo;
         ws->guard_hi = b_hi;
     }
+    if (!BKC_THRUST_AWARE) return bad;  /* the stored rows; bkc_polytope adds the rotors' at the thrust */
     for (i = 0; i < BKC_NI; i++) {
         lo[i] = ws->guard_lo;
         hi[i] = ws->guard_hi;
@@ -832,6 +857,7 @@ static void bkc_step_impl(bkc_workspace *ws, const bkc_real x[BKC_NX], const bkc
     }
     bkc_first_move(ws, c, flag, inside, thrust_bad, res);
     bkc_guard(res->u, lo, hi);
+    if (!BKC_THRUST_AWARE && has_thrust) bkc_polytope(res->u, ws->guard_lo, ws->guard_hi);
     res->controller = c;
     res->switching = switching;
     res->iterations = iterations;

@@ -161,8 +161,9 @@ typedef struct {
     long plan_k;                           /* step of that solve */
     int has_plan;
     bkc_real lower[BKC_NM], upper[BKC_NM]; /* (m,) the QP rows' bounds (box, input rows, state rows) */
-    bkc_real thrust;                       /* N: the thrust whose bounds the input rows hold */
-    bkc_real guard_lo, guard_hi;           /* N*m: those bounds (every input row alike) */
+    bkc_real thrust;                       /* N: the thrust whose rotor-row bounds these are */
+    bkc_real guard_lo, guard_hi;           /* N*m: those bounds (every rotor row alike): the input
+                                              rows' (thrust-aware), else the polytope guard's */
     int has_thrust;                        /* 0: the input rows hold the stored (hover) bounds */
     bkc_switch sw;
     bkc_real V[BKC_NV], V_src[BKC_NV];     /* (3 NB,) the target's and the source's plans */
@@ -192,7 +193,8 @@ int bkc_init(bkc_workspace *ws, const bkc_settings *settings);
 void bkc_step(bkc_workspace *ws, const bkc_real x[BKC_NX], const bkc_real x_ref[BKC_NX],
               bkc_result *res);
 /* The same with the collective thrust (N) the torque will be mixed with: the rotor rows'
-   bounds of that thrust (BKC_THRUST_AWARE banks). */
+   bounds of that thrust (BKC_THRUST_AWARE banks); any other bank solves with its stored rows
+   and scales the torque into the rotor polytope at that thrust as well. */
 void bkc_step_thrust(bkc_workspace *ws, const bkc_real x[BKC_NX], const bkc_real x_ref[BKC_NX],
                      bkc_real thrust, bkc_result *res);
 /* Forget the past: no switch in progress, no plan, no remembered active sets. */
