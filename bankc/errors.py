@@ -188,6 +188,12 @@ class Status(enum.IntEnum):
     finite): the torque limits of the nearest producible thrust (hover for a non-finite one)
     were used."""
 
+    NEAR_SINGULARITY = 6
+    """Solved, but the measured pitch lies within ``bankc.quadrotor.SINGULARITY_MARGIN`` (5 deg)
+    of +-90 deg, where the Euler kinematics H(eta) of eq. 2 are singular: the linear models,
+    the yaw error and the envelope mean little there. Takes precedence over
+    THRUST_OUT_OF_RANGE and OUTSIDE_ENVELOPE."""
+
     def __str__(self) -> str:
         return self.name  # print(res.status) shows FALLBACK_PLAN, not 2
 
@@ -199,4 +205,4 @@ class Status(enum.IntEnum):
     @property
     def ok(self) -> bool:
         """True when the torque came from a solved QP."""
-        return self in (Status.OK, Status.OUTSIDE_ENVELOPE, Status.THRUST_OUT_OF_RANGE)
+        return self in (Status.OK, Status.OUTSIDE_ENVELOPE, Status.THRUST_OUT_OF_RANGE, Status.NEAR_SINGULARITY)

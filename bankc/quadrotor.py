@@ -56,6 +56,10 @@ __all__ = [
 ]
 
 GRAVITY = 9.81  # m/s^2, as in the paper (eq. 4)
+#: rad: a pitch within this of +-90 deg is near the singularity of H(eta) (eq. 2), whose
+#: 1/cos(pitch) terms exceed 11.5 there (57 at 89 deg); the step reports
+#: ``Status.NEAR_SINGULARITY`` for such a measured attitude.
+SINGULARITY_MARGIN = math.radians(5.0)
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi

@@ -50,7 +50,7 @@ def test_result_status_and_controller_surface_is_pinned():
                                   "grid_point", "in_envelope", "solver_status")
     assert [(s.name, int(s)) for s in Status] == [
         ("OK", 0), ("OUTSIDE_ENVELOPE", 1), ("FALLBACK_PLAN", 2), ("FALLBACK_GAIN", 3),
-        ("INVALID_INPUT", 4), ("THRUST_OUT_OF_RANGE", 5)]
+        ("INVALID_INPUT", 4), ("THRUST_OUT_OF_RANGE", 5), ("NEAR_SINGULARITY", 6)]
     public = sorted(n for n in dir(MMPC) if not n.startswith("_"))
     assert public == ["active_controller", "horizon", "hysteresis", "lam", "mode", "n_controllers",
                       "reset", "solver", "step", "steps"]

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bankc.format import NX
+from bankc.quadrotor import SINGULARITY_MARGIN
 from bankc.runtime.activeset import DEFAULT_SETTINGS
 from bankc.runtime.read import Bank
 from bankc.runtime.selector import Selector
@@ -129,6 +130,11 @@ def _rotor_constants(bank: Bank, ctl, out: Constants) -> None:
     out.header["HOVER_THRUST"] = real_literal(st.hover_thrust)
 
 
+def _status_constants(out: Constants) -> None:
+    """What the step's statuses compare with: the pitch margin of NEAR_SINGULARITY."""
+    out.scalars["BKC_SINGULARITY_MARGIN"] = f"BKC_R({real_literal(SINGULARITY_MARGIN)})"
+
+
 def _selector_constants(bank: Bank, out: Constants) -> None:
     """The selector's grid constants (or a list's box), from the runtime's Selector."""
     sel = Selector(bank, 0.0)
@@ -182,6 +188,7 @@ def bank_constants(bank: Bank, *, settings: dict | None = None) -> Constants:
     _qp_constants(bank, ctl, out)
     _rotor_constants(bank, ctl, out)
     _selector_constants(bank, out)
+    _status_constants(out)
     tol = dict(DEFAULT_SETTINGS, **(settings or {}))
     s = out.scalars
     s["BKC_SAME_WEIGHTS"] = "1" if same_weights(bank) else "0"

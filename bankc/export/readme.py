@@ -148,7 +148,8 @@ and returns a `{P}_INIT_*` code naming what is wrong. `{p}_step_thrust(&ws, x, x
 collective thrust (N): {thrust_text} `{p}_step` never fails: `res.status` is one of
 `{P}_OK`, `{P}_OUTSIDE_ENVELOPE` (solved; the nearest controller served an attitude
 outside the envelope), `{P}_THRUST_OUT_OF_RANGE` (solved with the limits of the nearest
-producible thrust), `{P}_FALLBACK_PLAN`, `{P}_FALLBACK_GAIN` (the solver failed: the shifted
+producible thrust), `{P}_NEAR_SINGULARITY` (solved, the measured pitch within 5 deg of
++-90 deg, where the Euler kinematics are singular), `{P}_FALLBACK_PLAN`, `{P}_FALLBACK_GAIN` (the solver failed: the shifted
 plan, then the clipped gain), `{P}_INVALID_INPUT` (NaN/Inf, or a rate error beyond
 1e6 rad/s: u = 0). Every `res.u` is finite, inside the torque box and the rotor rows.
 {single_text}

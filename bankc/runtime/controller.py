@@ -27,6 +27,10 @@ solved QP (rows violated at most by the solver's tolerance) changes u by that to
 * attitude outside the envelope: the nearest controller is used; status
   ``OUTSIDE_ENVELOPE`` when the solve succeeds; ``StepResult.in_envelope`` tells in
   every case.
+* measured pitch within ``bankc.quadrotor.SINGULARITY_MARGIN`` (5 deg) of +-90 deg (the
+  pitch wrapped to (-180, 180] deg), where H(eta) of eq. 2 is singular: status
+  ``NEAR_SINGULARITY`` when the solve succeeds (before THRUST_OUT_OF_RANGE and
+  OUTSIDE_ENVELOPE, which it hides).
 * thrust (N): the torques the rotors can make depend on the collective thrust they
   carry. With a bank whose ``input_limits`` is ``"rotor"`` (format 1.2) the input rows'
   bounds of every stage, and the guard's, are those of the rotor polytope at the given
@@ -57,7 +61,7 @@ import numpy as np
 
 from bankc.errors import BankcTypeError, ShapeError, Status
 from bankc.format import NU, NX
-from bankc.quadrotor import wrap_angle
+from bankc.quadrotor import SINGULARITY_MARGIN, wrap_angle
 from bankc.runtime.bank import Bank
 from bankc.runtime.read import as_bank
 from bankc.runtime.selector import Selector
@@ -74,6 +78,8 @@ __all__ = ["MMPC", "LMPC", "StepResult", "hover_controller"]
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
+_HALF_PI = 0.5 * math.pi
+_SING = SINGULARITY_MARGIN
 _EMAX = 1e6  # largest accepted |x - x_ref| entry (rad/s): beyond it the input is absurd
 _ND = np.ndarray
 _F8 = np.dtype(np.float64)
@@ -341,6 +347,8 @@ class MMPC:
                     self.blend.qp.dirty = True
         if status is not Status.OK:
             u0, u1, u2, status = self._fallback(c, k)
+        elif -_SING < abs(_PI - ((_PI - xl[1]) % _TWO_PI)) - _HALF_PI < _SING:  # |pitch| near 90 deg
+            status = Status.NEAR_SINGULARITY
         elif thrust_bad:
             status = Status.THRUST_OUT_OF_RANGE
         elif not inside:

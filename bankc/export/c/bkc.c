@@ -31,6 +31,7 @@
 #define BKC_PI BKC_R(3.141592653589793)
 #define BKC_TWO_PI BKC_R(6.283185307179586)
 #define BKC_HALF_PI BKC_R(1.5707963267948966)
+#define BKC_HALF_PI BKC_R(1.5707963267948966)
 #define BKC_EMAX BKC_R(1e6)   /* largest accepted |x - x_ref| entry (rad/s) */
 #define BKC_INF BKC_R(1e30)   /* the solvers' infinity */
 #define BKC_ROW_IN BKC_NV                        /* first input row */
@@ -748,7 +749,8 @@ static void bkc_invalid(const bkc_workspace *ws, bkc_result *res)
 }
 
 /* the torque after the solve: the plan's first move, or the fallback chain */
-static void bkc_first_move(bkc_workspace *ws, int c, int flag, int inside, int thrust_bad, bkc_result *res)
+static void bkc_first_move(bkc_workspace *ws, int c, int flag, int inside, int thrust_bad, int near_singular,
+                           bkc_result *res)
 {
     int i, j;
     bkc_real *u = res->u;
@@ -758,7 +760,8 @@ static void bkc_first_move(bkc_workspace *ws, int c, int flag, int inside, int t
         memcpy(ws->plan, ws->V, sizeof ws->plan);
         ws->plan_k = ws->k;
         ws->has_plan = 1;
-        if (thrust_bad) res->status = BKC_THRUST_OUT_OF_RANGE;
+        if (near_singular) res->status = BKC_NEAR_SINGULARITY;
+        else if (thrust_bad) res->status = BKC_THRUST_OUT_OF_RANGE;
         else if (!inside) res->status = BKC_OUTSIDE_ENVELOPE;
         return;
     }
@@ -833,7 +836,7 @@ static void bkc_step_impl(bkc_workspace *ws, const bkc_real x[BKC_NX], const bkc
                           int has_thrust, bkc_real thrust, bkc_result *res)
 {
     int i, m, c, inside, switching, flag, thrust_bad, iterations = 0, its;
-    bkc_real es, alpha = 0, *e = ws->e, lo[BKC_DIM(BKC_NI)], hi[BKC_DIM(BKC_NI)];
+    bkc_real es, dp, alpha = 0, *e = ws->e, lo[BKC_DIM(BKC_NI)], hi[BKC_DIM(BKC_NI)];
     ws->k++;
     for (i = 0; i < 3; i++) e[i] = bkc_wrap(x[i] - x_ref[i]);  /* e0 = x - x_ref, angles wrapped */
     for (i = 3; i < 6; i++) e[i] = x[i] - x_ref[i];
@@ -855,7 +858,9 @@ static void bkc_step_impl(bkc_workspace *ws, const bkc_real x[BKC_NX], const bkc
         if (flag == BKC_EXIT_OPTIMAL)  /* u = alpha u_source + (1 - alpha) u_target */
             for (i = 0; i < BKC_NV; i++) ws->V[i] = alpha * ws->V_src[i] + (BKC_R(1.0) - alpha) * ws->V[i];
     }
-    bkc_first_move(ws, c, flag, inside, thrust_bad, res);
+    dp = BKC_FABS(bkc_wrap(x[1])) - BKC_HALF_PI;  /* |pitch| - 90 deg */
+    bkc_first_move(ws, c, flag, inside, thrust_bad,
+                   -BKC_SINGULARITY_MARGIN < dp && dp < BKC_SINGULARITY_MARGIN, res);
     bkc_guard(res->u, lo, hi);
     if (!BKC_THRUST_AWARE && has_thrust) bkc_polytope(res->u, ws->guard_lo, ws->guard_hi);
     res->controller = c;
@@ -972,7 +977,7 @@ void bkc_reset(bkc_workspace *ws)
 const char *bkc_status_name(int status)
 {
     static const char *const names[] = {"OK", "OUTSIDE_ENVELOPE", "FALLBACK_PLAN", "FALLBACK_GAIN",
-                                        "INVALID_INPUT", "THRUST_OUT_OF_RANGE"};
+                                        "INVALID_INPUT", "THRUST_OUT_OF_RANGE", "NEAR_SINGULARITY"};
     return status >= 0 && status < (int)(sizeof names / sizeof names[0]) ? names[status] : "?";
 }
 

@@ -58,9 +58,11 @@ enum bkc_status {
     BKC_FALLBACK_PLAN = 2,    /* the solver failed: the shifted previous plan */
     BKC_FALLBACK_GAIN = 3,    /* the solver failed, no plan left: the clipped gain K0 e0 */
     BKC_INVALID_INPUT = 4,    /* NaN/Inf in x or x_ref, or a rate error > 1e6 rad/s: u = 0 */
-    BKC_THRUST_OUT_OF_RANGE = 5 /* solved, but the thrust was outside BKC_THRUST_MIN..MAX or not
-                                   finite: the limits of the nearest producible one (hover for
-                                   a non-finite one) were used */
+    BKC_THRUST_OUT_OF_RANGE = 5, /* solved, but the thrust was outside BKC_THRUST_MIN..MAX or not
+                                    finite: the limits of the nearest producible one (hover for
+                                    a non-finite one) were used */
+    BKC_NEAR_SINGULARITY = 6  /* solved, but the measured pitch is within BKC_SINGULARITY_MARGIN
+                                 of +-90 deg (H(eta) singular); before 5 and 1 */
 };
 
 /* ---- the solver's exit flags (bankc.runtime.activeset) -------------------------------- */
