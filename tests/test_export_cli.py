@@ -110,3 +110,38 @@ def test_docs_example_is_the_one_the_suite_runs():
     assert text.startswith("# Flight code in C\n")
     blocks = re.findall(r"```c\n(.*?)```", text, re.S)
     assert len(blocks) == 1 and blocks[0] == example("tuned")
+
+
+def _export(out, *extra):
+    return CliRunner().invoke(app, ["export", str(TUNED), "-o", str(out), "--mode", "moves", "--no-measure",
+                                    *map(str, extra)])
+
+
+def _one_line(res) -> str:
+    assert res.exit_code == 2, res.output
+    assert "Traceback" not in res.output and len(res.output.strip().splitlines()) == 1, res.output
+    return res.output
+
+
+def test_an_output_that_is_a_file_is_one_line_and_stays_untouched(tmp_path):
+    target = tmp_path / "existing"
+    target.write_bytes(b"keep me")
+    assert "is not a folder" in _one_line(_export(target))
+    assert target.read_bytes() == b"keep me"
+
+
+def test_a_folder_holding_other_files_is_refused_and_left_as_it_was(tmp_path):
+    """Another prefix's library (or anything else) is never mixed with this one."""
+    out = tmp_path / "c"
+    assert _export(out, "--prefix", "alpha").exit_code == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    line = _one_line(_export(out, "--prefix", "beta"))
+    assert "alpha.c" in line and "'beta'" in line
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert _export(out, "--prefix", "alpha").exit_code == 0  # its own library is replaced
+
+
+def test_a_missing_parent_folder_is_refused_and_nothing_created(tmp_path):
+    out = tmp_path / "missing" / "deeper" / "c"
+    assert "does not exist" in _one_line(_export(out))
+    assert not (tmp_path / "missing").exists()

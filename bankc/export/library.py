@@ -147,7 +147,9 @@ def export_bank(bank, directory, *, precision: str = "double", prefix: str | Non
     ----------
     bank : Bank or str or os.PathLike
     directory : str or os.PathLike
-        Output folder (created; files of the same names are replaced).
+        Output folder: created if missing (its parent must exist), or an existing folder that
+        holds nothing but this prefix's library (:func:`library_files`), whose files are
+        replaced; anything else is refused before a file is written.
     precision : {"double", "single"}
     prefix : str, optional
         Prefix of every external symbol and file name; default :func:`default_prefix`.
@@ -165,7 +167,8 @@ def export_bank(bank, directory, *, precision: str = "double", prefix: str | Non
     Raises
     ------
     BankcValueError
-        A bad precision, prefix or mode.
+        A bad precision, prefix or mode; an output that is a file, a folder holding other
+        files (another prefix's library), or a folder whose parent does not exist.
     """
     if not isinstance(bank, Bank):
         bank = load_bank(bank)
@@ -173,8 +176,7 @@ def export_bank(bank, directory, *, precision: str = "double", prefix: str | Non
         raise BankcValueError(f"precision must be one of {sorted(PRECISIONS)}, got {precision!r}")
     prefix = _checked_prefix(default_prefix(bank) if prefix is None else str(prefix))
     mode = export_mode(bank, mode)
-    out = Path(directory)
-    out.mkdir(parents=True, exist_ok=True)
+    out = _checked_directory(Path(directory), prefix)
     k = bank_constants(bank, settings=SINGLE_TOLERANCES if precision == "single" else None)
     k.scalars["BKC_BANK_MODE"] = f"BKC_MODE_{mode.upper()}"
     digest = _digest(bank)
@@ -194,6 +196,29 @@ def export_bank(bank, directory, *, precision: str = "double", prefix: str | Non
             result.measured = measure_footprint(out, prefix)
     _write(out / "README.md", readme(bank, result, k, result.measured), files)
     return result
+
+
+def _checked_directory(out: Path, prefix: str) -> Path:
+    """``out``, created if missing, when the export may write there (:func:`export_bank`)."""
+    where = f"cannot export to {str(out)!r}"
+    if out.is_symlink() or (out.exists() and not out.is_dir()):
+        raise BankcValueError(f"{where}: it exists and is not a folder (export writes a folder of C files)")
+    if out.is_dir():
+        foreign = sorted(set(p.name for p in out.iterdir()) - set(library_files(prefix)))
+        if foreign:
+            shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
+            raise BankcValueError(f"{where}: the folder holds files an export of prefix {prefix!r} does not "
+                                  f"write ({shown}); export into a new or empty folder, or one holding "
+                                  f"only {prefix}'s library")
+        return out
+    parent = out.parent if str(out.parent) else Path(".")
+    if not parent.is_dir():
+        raise BankcValueError(f"{where}: the folder {str(parent)!r} does not exist")
+    try:
+        out.mkdir()
+    except OSError as exc:
+        raise BankcValueError(f"{where}: {exc.strerror or exc}") from None
+    return out
 
 
 def _checked_prefix(prefix: str) -> str:

@@ -611,6 +611,7 @@ def main(argv=None) -> int:
             precision = args.precision or TARGETS[target].precision
             lib = root / f"{Path(args.bank).stem}-{precision}"
             if not (lib / "bank.h").is_file():
+                root.mkdir(parents=True, exist_ok=True)  # --keep may name a new folder
                 export_bank(bank, lib, precision=precision, prefix="bank", mode=mode)
             try:
                 build = toolchain.build_harness(
