@@ -88,6 +88,14 @@ DEFAULT_SETTINGS = {"primal_tol": 1e-6, "zero_tol": 1e-11, "iter_limit": 0}
 SINGLE_SETTINGS = {"primal_tol": 1e-4, "zero_tol": 1e-6, "iter_limit": 0}
 
 
+def _triangular_inverse(Rq: np.ndarray, zero: float):
+    """R^-1 of a QR factor, or None when a diagonal entry is not above ``zero`` (dependent
+    rows). Raises LinAlgError for a singular R."""
+    if not (np.abs(np.diagonal(Rq)) > zero).all():
+        return None
+    return np.linalg.inv(Rq)
+
+
 def _upper_inverse(H: np.ndarray) -> np.ndarray:
     """R^-1 of the upper Cholesky factor R of H (H = R' R), upper triangular."""
     L = np.linalg.cholesky(H)  # H = L L', R = L'
@@ -150,6 +158,8 @@ class ActiveSetQP:
         self._outer = np.zeros((n, n))
         self._Q = np.zeros((n, n))
         self._Rq = np.zeros((n, n))
+        self._Ri = np.zeros((n, n))  # R^-1 of that QR (two products instead of two solves)
+        self._Ri_ok = False
         self._lam = np.zeros(n)
         self._z = np.zeros(n)
         self._w = np.zeros(self.m)
@@ -305,8 +315,12 @@ class ActiveSetQP:
             try:  # by a QR factorization C_A' = Q R (the Gram matrix would square its condition)
                 Q, Rq = np.linalg.qr(C_A[:k].T)
                 z = Q @ np.linalg.solve(Rq.T, b_A)
+                Ri = _triangular_inverse(Rq, zero)
             except np.linalg.LinAlgError:
                 return U_free, EXIT_NUMERICAL, it
+            self._Ri_ok = Ri is not None
+            if Ri is not None:
+                self._Ri[:k, :k] = Ri
             self._Q[:, :k] = Q  # the next solve's check reads them
             self._Rq[:k, :k] = Rq
         U = U_free + self.Rinv @ z
@@ -328,19 +342,16 @@ class ActiveSetQP:
         self.forget()
         # _act, _sides, C_A[:k] hold the rows and Q[:, :k] R[:k, :k] their QR, C_A' = Q R
         act, sides, C_A = self._act, self._sides, self._C_A
-        Q, Rq = self._Q[:, :k], self._Rq[:k, :k]
+        Q, Rq, Ri = self._Q[:, :k], self._Rq[:k, :k], (self._Ri[:k, :k] if self._Ri_ok else None)
         drops = 0
         while True:
-            if not np.all(np.abs(np.diagonal(Rq)) > zero):  # dependent rows
+            if Ri is None:  # dependent rows (_triangular_inverse)
                 return "cold", 0, drops
             a = act[:k]
             b_A = np.where(sides[:k] > 0, b_up[a], -b_lo[a])
-            try:
-                y = np.linalg.solve(Rq.T, b_A)
-                lam = np.linalg.solve(Rq, y)  # -lambda = (C_A C_A')^-1 b_A
-            except np.linalg.LinAlgError:
-                return "cold", 0, drops
-            if not np.all(np.isfinite(lam)):
+            y = b_A @ Ri  # R' y = b_A
+            lam = Ri @ y  # -lambda = (C_A C_A')^-1 b_A
+            if not np.isfinite(lam).all():
                 return "cold", 0, drops
             j = int(np.argmax(lam))
             if lam[j] <= zero:  # every lambda >= 0
@@ -354,11 +365,15 @@ class ActiveSetQP:
             if not k:
                 return "cold", 0, drops
             Q, Rq = np.linalg.qr(C_A[:k].T)
+            try:
+                Ri = _triangular_inverse(Rq, zero)
+            except np.linalg.LinAlgError:
+                return "cold", 0, drops
         z = self._z
         np.dot(Q, y, out=z)  # z = -C_A' lambda
         CA = C_A[:k]
         # the active rows hold with equality, to primal_tol relative to their bounds
-        if not np.all(np.abs(CA @ z - b_A) <= tol * (1.0 + np.abs(b_A))):
+        if not (np.abs(CA @ z - b_A) <= tol * (1.0 + np.abs(b_A))).all():
             return "cold", 0, drops
         w, v = self._w, self._v_lo
         np.dot(self.unit_rows, z, out=w)
@@ -371,7 +386,8 @@ class ActiveSetQP:
         if worst != worst:
             return "cold", 0, drops
         if worst <= tol:
-            self._Q[:, :k], self._Rq[:k, :k] = Q, Rq
+            self._Q[:, :k], self._Rq[:k, :k], self._Ri[:k, :k] = Q, Rq, Ri
+            self._Ri_ok = True
             self.n_last = k
             return "optimal", k, drops
         try:
