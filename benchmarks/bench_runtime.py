@@ -2,9 +2,9 @@
 
 Plain script::
 
-    python benchmarks/bench_runtime.py            # 50,000 steps per configuration
+    python benchmarks/bench_runtime.py            # 50,000 steps
     python benchmarks/bench_runtime.py --quick    # 10,000
-    python benchmarks/bench_runtime.py --bank bank.h5
+    python benchmarks/bench_runtime.py --bank bank.h5 [--mode moves]
     python benchmarks/bench_runtime.py --box      # synthetic bank without the rotor rows
 
 Prints a table, then one JSON line.
@@ -17,35 +17,46 @@ paper vehicle with a realistic kQ (``examples/tuned.toml``: 4 rows per input, 20
 rows per QP) inside its per-axis extent |tau| <= [1.345, 1.345, 0.102] N m; with ``--box``
 the box |tau| <= 0.72 N m roll/pitch, 0.2 yaw alone.
 
+Mode (``--mode``): the soft-switching mode of the timed controllers; default the bank's
+when the C library runs it (:func:`bankc.export.constants.exportable_modes`), else
+"moves" (a switch step solves the source's and the target's stored QPs and blends their
+first moves). Every mode the Python runtime has may be chosen.
+
 Timing (one run, interleaved in blocks of 500 steps so machine load hits all alike):
 
-* ``step``: ``MMPC.step`` wall time, every step of a trajectory that sweeps roll and pitch
-  across controller borders;
-* ``raw solve``: ``daqp.Model.update`` + ``solve`` of exactly the QPs those steps solved
-  (recorded, replayed on separate warm-started workspaces with the same rotor rows; a
-  blended QP replays with its H);
-* ``floor``: one numpy matrix-vector product ``F.dot(e, out=q)``, the least a step must do;
+* ``step``: ``MMPC.step`` wall time (bankc's own solver), every step of a trajectory that
+  sweeps roll and pitch across controller borders; ``steady`` and ``switch``: its steps
+  outside and inside a soft switch (``StepResult.switching``);
+* ``raw solve``: ``daqp.Model.update`` + ``solve`` of exactly the QPs those steps solved,
+  rebuilt from the workspaces (:class:`RawReplay`: H of each controller's QP, f = -H V_free
+  with V_free = K e0, the rows in the runtime's order, the step's bounds), replayed on
+  separate warm-started workspaces, one per controller (and one for blended QPs); a switch
+  step of mode "moves" replays both of its QPs;
+* ``floor``: one numpy matrix-vector product ``K.dot(e0, out=v)``, the unconstrained plan
+  every step computes, the least a step must do;
 * ``thrust``: ``MMPC.step(x, x_ref, thrust)`` of a second controller on the same states with
   a collective thrust that changes every step (hover x (1 + 0.3 sin), so the rotor rows'
-  bounds are recomputed and pushed to DAQP on every step: the worst case), and of a third
-  with that thrust held over 5 steps, as a 50 Hz position loop above the 250 Hz attitude
-  loop gives it (the paper's cascade, PX4's rates and ``bankc.sim``'s); the cost of the
-  argument is the difference of the medians (target: <= 1 us). A fourth controller gets a
-  thrust that also changes every step but only by 1e-9 relative (hover x (1 +- 1e-9)): the
-  same bounds path runs every step while the QPs stay the ones of ``step``, so its cost is the
-  argument's own overhead; the rest of the +-30 % run's cost is DAQP's extra work on
-  constraints that really moved (its mean iteration count is printed beside). Where a bank's
-  steps are bimodal (N = 20: 30 % of the sweep's steps are 10x slower soft-switch steps) the
-  difference of two medians moves with the slow mode's share; the median of the per-step
-  differences (the same state with and without the thrust) and the difference of the
-  steady-step medians are printed beside it.
+  bounds are recomputed on every step: the worst case), and of a third with that thrust
+  held over 5 steps, as a 50 Hz position loop above the 250 Hz attitude loop gives it (the
+  paper's cascade, PX4's rates and ``bankc.sim``'s); the cost of the argument is the
+  difference of the medians (target: <= 1 us). A fourth controller gets a thrust that also
+  changes every step but only by 1e-9 relative (hover x (1 +- 1e-9)): the same bounds path
+  runs every step while the QPs stay the ones of ``step``, so its cost is the argument's own
+  overhead; the rest of the +-30 % run's cost is the solver's extra work on constraints that
+  really moved (its mean iteration count is printed beside). Where a bank's steps are
+  bimodal the difference of two medians moves with the slow mode's share; the median of the
+  per-step differences (the same state with and without the thrust) and the difference of
+  the steady-step medians are printed beside it.
+
+Targets: step median <= 20 us and <= 4x the raw solve's; switch-step median <= 60 us and
+<= 2x the steady-step median of the same run; the thrust argument <= 1 us.
 
 Wall times on a shared machine are noisy: read the medians and the ratios measured in this
-run; DAQP iteration counts are the exact regression signal.
+run; iteration counts are the exact regression signal.
 
-Torque jumps: a scripted roll sweep (a roll ramp tracked with small constant errors) crosses several
-controller borders; the largest ``|u_k - u_{k-1}|_inf`` at switch instants, over the N steps
-of each switch, and elsewhere, for lambda in {0, 0.5} and both blending modes.
+Torque jumps: a scripted roll sweep (a roll ramp tracked with small constant errors) crosses
+several controller borders; the largest ``|u_k - u_{k-1}|_inf`` at switch instants, over the
+N steps of each switch, and elsewhere, for lambda in {0, 0.5} and every switching mode.
 """
 
 from __future__ import annotations
@@ -65,9 +76,11 @@ TS, N = 0.004, 5
 Q = np.diag([10.0, 10.0, 10.0, 150.0, 150.0, 150.0])
 R = np.eye(3)
 U_MAX = np.array([0.72, 0.72, 0.2])
+_INF = 1e30  # the solvers' infinity
+BLOCK = 500  # steps per interleaved block
 
 
-def synthetic_bank(lam=0.5, mode="weights", box=False):
+def synthetic_bank(lam=0.5, mode="moves", box=False):
     """Paper-like bank (see module docstring), condensed by the compiler's condense stage."""
     from pathlib import Path
 
@@ -128,46 +141,121 @@ def trajectory(steps: int, seed: int = 0):
     return x, ref
 
 
-def timed_run(bank, steps: int, block: int = 500):
-    """Step, raw solve of the same QPs, and the matrix-vector floor, interleaved by blocks."""
-    import daqp
+def default_mode(bank) -> str:
+    """The bank's switching mode when the C library runs it, else "moves"."""
+    from bankc.export.constants import exportable_modes
 
+    return bank.mode if bank.mode in exportable_modes(bank) else "moves"
+
+
+class RawReplay:
+    """DAQP (``daqp.Model``, warm-started) on the QPs an ``MMPC`` step solved.
+
+    Each controller's QP is the one its workspace holds: H of ``ControllerWorkspace.qp``,
+    f = -H V_free with V_free = K e0, the rows of :func:`bankc.runtime.qp.qp_rows` (3 NB
+    simple bounds, the input rows on every block, the state rows scaled to unit norm) and
+    the bounds of the step. A blended QP (modes "weights"/"models" with blending) replays
+    with the blend workspace's H and rows and f = F e0 of its condensation (eq. 8).
+
+    Parameters
+    ----------
+    ctl : MMPC
+        The controller whose steps are replayed (Python backend, bankc's solver).
+    """
+
+    def __init__(self, ctl):
+        st = ctl.settings
+        self.ctl, self.n, self.nc, self.m = ctl, 3 * st.n_blocks, st.nc, st.n_rows
+        self.rows = {c: self._rows(w.qp.solver) for c, w in enumerate(ctl.workspaces)}
+        self.models = {c: self._model(w.qp.solver.H, self.rows[c][0]) for c, w in enumerate(ctl.workspaces)}
+        if ctl.blend is not None:
+            self.models["blend"] = self._model(ctl.blend.qp.solver.H, self.rows[0][0])
+
+    def _rows(self, solver):
+        """(A, scale) of a bankc QP workspace: its general rows, the state rows scaled."""
+        from bankc.runtime.qp import qp_rows
+
+        S = solver.rows[self.m - self.nc:] if self.nc else None
+        return qp_rows(self.ctl.settings.n_blocks, self.ctl.bank.input_rows, S)
+
+    def _model(self, H, A):
+        import daqp
+
+        model = daqp.Model()
+        model.setup(np.array(H), np.zeros(self.n), A, np.full(self.m, _INF), np.full(self.m, -_INF),
+                    np.zeros(self.m, dtype=np.intc))
+        return model
+
+    def record(self, res) -> list:
+        """The QPs the step of ``res`` solved, as (workspace key, H or None, A or None, f, lower,
+        upper) each (copies; not timed)."""
+        ctl, st, ss = self.ctl, self.ctl.settings, self.ctl.state
+        if res.solver_status == "not solved":
+            return []
+        c, e = res.controller, ss.e
+        if res.switching and st.blend:
+            b = ctl.blend
+            A, scale = self._rows(b.qp.solver)
+            return [self._qp("blend", b.qp.solver.H.copy(), A if self.nc else None, scale, b.cond.F @ e,
+                             ss.lower, ss.upper)]
+        keys = (c, ctl._switch.source) if res.switching and st.first_moves else (c,)
+        out = []
+        for key in keys:
+            w = ctl.workspaces[key]
+            lo, hi = ss.lower.copy(), ss.upper.copy()
+            if self.nc:  # this controller's state rows' bounds, as MMPC._solve_qp sets them
+                crow = w.Phi_rows @ e + ss.xref[st.state_comp]
+                hi[self.m - self.nc:] = st.state_max - crow
+                lo[self.m - self.nc:] = st.state_min - crow
+            out.append(self._qp(key, None, None, self.rows[key][1], -(w.qp.solver.H @ (w.K @ e)), lo, hi))
+        return out
+
+    def _qp(self, key, H, A, scale, f, lo, hi):
+        lo, hi = np.array(lo), np.array(hi)
+        if self.nc:
+            lo[self.m - self.nc:] *= scale
+            hi[self.m - self.nc:] *= scale
+        return (self.models[key], H, A, np.ascontiguousarray(f), np.clip(lo, -_INF, _INF),
+                np.clip(hi, -_INF, _INF))
+
+    @staticmethod
+    def solve(qps, pc=time.perf_counter_ns):
+        """Wall time (ns) of update + solve of the recorded QPs of one step; their iterations."""
+        it = 0
+        t0 = pc()
+        for model, H, A, f, lo, hi in qps:
+            if H is None:
+                model.update(f=f, bupper=hi, blower=lo)
+            elif A is None:
+                model.update(H=H, f=f, bupper=hi, blower=lo)
+            else:
+                model.update(H=H, A=A, f=f, bupper=hi, blower=lo)
+            it += model.solve()[3]["iterations"]
+        return pc() - t0, it
+
+
+def timed_run(bank, steps: int, mode: str, block: int = BLOCK):
+    """Step, raw solve of the same QPs, the thrust variants and the floor, interleaved by blocks.
+
+    Returns a dict of arrays of length ``steps``: times in us (``step``, ``raw``, ``floor``,
+    ``thrust``, ``thrust50``, ``tiny``), ``switching`` and ``starts`` flags, iteration counts."""
     from bankc.runtime import MMPC
 
-    ctl = MMPC(bank)
-    ctl_thrust, ctl_thrust50, ctl_tiny = MMPC(bank), MMPC(bank), MMPC(bank)
+    ctl = MMPC(bank, mode=mode)
+    ctl_thrust, ctl_thrust50, ctl_tiny = (MMPC(bank, mode=mode) for _ in range(3))
+    replay = RawReplay(ctl)
     x, ref = trajectory(steps)
     thrusts = (bank.hover_thrust * (1.0 + 0.3 * np.sin(np.arange(steps) * TS * 2 * np.pi / 1.7))).tolist()
     thrusts50 = [thrusts[k - k % 5] for k in range(steps)]
     tiny = (bank.hover_thrust * (1.0 + 1e-9 * (-1.0) ** np.arange(steps))).tolist()
-    t_thrust, t_thrust50, t_tiny = np.empty(steps), np.empty(steps), np.empty(steps)
-    thrust_iters = np.zeros(steps, np.int64)
-    # raw replay workspaces: one per controller + one for blended QPs, like the runtime's
-    n = 3 * bank.horizon
-    N_ = bank.horizon
-    A0 = np.kron(np.eye(N_), bank.input_rows)  # the rotor rows on every stage
-    lo = np.concatenate([np.tile(bank.u_min, N_), np.tile(bank.input_min, N_)])
-    hi = np.concatenate([np.tile(bank.u_max, N_), np.tile(bank.input_max, N_)])
-
-    def model(H):
-        m = daqp.Model()
-        m.setup(np.array(H), np.zeros(n), A0, hi.copy(), lo.copy())
-        return m
-
-    raw_models = [model(bank.H[c]) for c in range(bank.n_controllers)]
-    raw_blend = model(bank.H[0])
-    F0, e0, q0 = np.ascontiguousarray(bank.F[0]), np.zeros(6), np.zeros(n)
-    t_step = np.empty(steps)
-    t_raw = np.empty(steps)
-    t_floor = np.empty(steps)
-    switching = np.zeros(steps, bool)
-    starts = np.zeros(steps, bool)
-    iters = np.zeros(steps, np.int64)
-    raw_iters = np.zeros(steps, np.int64)
-    rec_q = np.zeros((block, n))
-    rec_H = [None] * block
-    rec_c = np.zeros(block, np.int64)
+    out = {k: np.empty(steps) for k in ("step", "raw", "floor", "thrust", "thrust50", "tiny")}
+    for k in ("iterations", "raw_iterations", "thrust_iterations", "controller"):
+        out[k] = np.zeros(steps, np.int64)
+    switching, starts = np.zeros(steps, bool), np.zeros(steps, bool)
+    K0, e0, v0 = ctl.workspaces[0].K, np.zeros(6), np.zeros(3 * bank.n_blocks)
+    rec = [None] * block
     pc = time.perf_counter_ns
+    t_step, t_raw, t_floor = out["step"], out["raw"], out["floor"]
     gc_was = gc.isenabled()
     gc.disable()
     try:
@@ -179,54 +267,63 @@ def timed_run(bank, steps: int, block: int = 500):
                 t0 = pc()
                 res = ctl.step(xk, rk)
                 t_step[k] = pc() - t0
-                # record the QP just solved (outside the timed region)
-                blended = res.switching and ctl.settings.blend
-                qp = ctl.blend.qp if blended else ctl.workspaces[res.controller].qp
-                rec_q[k - b0] = qp.f
-                rec_H[k - b0] = qp.H.copy() if blended else None
-                rec_c[k - b0] = res.controller
-                switching[k], iters[k] = res.switching, res.iterations
+                rec[k - b0] = replay.record(res)  # outside the timed region
+                switching[k], out["iterations"][k], out["controller"][k] = (res.switching, res.iterations,
+                                                                            res.controller)
                 starts[k] = prev_c >= 0 and res.controller != prev_c
                 prev_c = res.controller
             for k in range(b0, b1):
-                Hk, ck, qk = rec_H[k - b0], rec_c[k - b0], rec_q[k - b0]
-                m = raw_blend if Hk is not None else raw_models[ck]
-                t0 = pc()
-                if Hk is not None:
-                    m.update(H=Hk, f=qk)
-                else:
-                    m.update(f=qk)
-                _, _, flag, info = m.solve()
-                t_raw[k] = pc() - t0
-                raw_iters[k] = info["iterations"]
+                t_raw[k], out["raw_iterations"][k] = replay.solve(rec[k - b0])
+            for name, ctl_t, T in (("thrust", ctl_thrust, thrusts), ("thrust50", ctl_thrust50, thrusts50),
+                                   ("tiny", ctl_tiny, tiny)):
+                t_t = out[name]
+                for k in range(b0, b1):
+                    xk, rk, Tk = x[k], ref[k], T[k]
+                    t0 = pc()
+                    res = ctl_t.step(xk, rk, Tk)
+                    t_t[k] = pc() - t0
+                    if name == "thrust":
+                        out["thrust_iterations"][k] = res.iterations
             for k in range(b0, b1):
-                xk, rk, Tk = x[k], ref[k], thrusts[k]
+                e0[:3], e0[3:] = x[k, :3] - ref[k], x[k, 3:]
                 t0 = pc()
-                res = ctl_thrust.step(xk, rk, Tk)
-                t_thrust[k] = pc() - t0
-                thrust_iters[k] = res.iterations
-            for k in range(b0, b1):
-                xk, rk, Tk = x[k], ref[k], thrusts50[k]
-                t0 = pc()
-                ctl_thrust50.step(xk, rk, Tk)
-                t_thrust50[k] = pc() - t0
-            for k in range(b0, b1):
-                xk, rk, Tk = x[k], ref[k], tiny[k]
-                t0 = pc()
-                ctl_tiny.step(xk, rk, Tk)
-                t_tiny[k] = pc() - t0
-            for k in range(b0, b1):
-                e0[:] = x[k, 0] - ref[k, 0]
-                t0 = pc()
-                F0.dot(e0, out=q0)
+                K0.dot(e0, out=v0)
                 t_floor[k] = pc() - t0
     finally:
         if gc_was:
             gc.enable()
-    return dict(step=t_step / 1e3, raw=t_raw / 1e3, floor=t_floor / 1e3, thrust=t_thrust / 1e3,
-                thrust50=t_thrust50 / 1e3, tiny=t_tiny / 1e3, thrust_iterations=thrust_iters,
-                switching=switching,
-                starts=starts, iterations=iters, raw_iterations=raw_iters)
+    for k in ("step", "raw", "floor", "thrust", "thrust50", "tiny"):
+        out[k] /= 1e3
+    out["switching"], out["starts"] = switching, starts
+    return out
+
+
+def summary(r: dict) -> dict:
+    """Medians, p99 and ratios of one :func:`timed_run` (times in us)."""
+    sw, step, raw = r["switching"], r["step"], r["raw"]
+    med = lambda a: float(np.median(a)) if a.size else math.nan  # noqa: E731
+    p99 = lambda a: float(np.percentile(a, 99)) if a.size else math.nan  # noqa: E731
+    steady, switch = med(step[~sw]), med(step[sw])
+    return dict(
+        steps=int(step.size), switch_steps=int(sw.sum()), switch_starts=int(r["starts"].sum()),
+        step_median_us=med(step), step_p99_us=p99(step),
+        raw_median_us=med(raw), raw_p99_us=p99(raw), floor_median_us=med(r["floor"]),
+        ratio_step_to_raw=med(step) / med(raw),
+        steady_step_median_us=steady, steady_step_p99_us=p99(step[~sw]),
+        switch_step_median_us=switch, switch_step_p99_us=p99(step[sw]),
+        ratio_switch_to_steady=switch / steady,
+        steady_raw_median_us=med(raw[~sw]), switch_raw_median_us=med(raw[sw]),
+        thrust_step_median_us=med(r["thrust"]),
+        thrust_cost_us=med(r["thrust"]) - med(step),
+        thrust50_step_median_us=med(r["thrust50"]),
+        thrust50_cost_us=med(r["thrust50"]) - med(step),
+        thrust_overhead_us=med(r["tiny"]) - med(step),
+        thrust_paired_us=med(r["thrust"] - step),
+        thrust_steady_cost_us=med(r["thrust"][~sw]) - steady,
+        thrust_iterations_mean=float(r["thrust_iterations"].mean()),
+        iterations_mean=float(r["iterations"].mean()), iterations_max=int(r["iterations"].max()),
+        raw_iterations_mean=float(r["raw_iterations"].mean()),
+    )
 
 
 def lmpc_median(bank, steps: int) -> float:
@@ -243,16 +340,18 @@ def lmpc_median(bank, steps: int) -> float:
     return float(np.median(t) / 1e3)
 
 
-def torque_jumps(bank_for, sweep_steps: int = 1500):
+def torque_jumps(bank, sweep_steps: int = 1500):
     """Largest |du|_inf at switch instants / during switches / elsewhere on a roll sweep."""
     from bankc.runtime import MMPC
+    from bankc.runtime.bank import SWITCHING_MODES
 
     out = []
     t = np.arange(sweep_steps) * TS
     roll_rate = np.deg2rad(110.0) / (sweep_steps * TS)  # -55 -> +55 deg
-    for mode in ("weights", "models"):
+    for mode in SWITCHING_MODES:
         for lam in (0.0, 0.5):
-            ctl = MMPC(bank_for(lam, mode))
+            ctl = MMPC(bank, lam=lam, mode=mode)
+            n = ctl.horizon
             prev_u, prev_c, left = None, -1, 0
             jump_at, jump_during, jump_else, n_sw, u_abs = 0.0, 0.0, 0.0, 0, 0.0
             for k in range(sweep_steps):
@@ -263,7 +362,7 @@ def torque_jumps(bank_for, sweep_steps: int = 1500):
                 if prev_u is not None:
                     du = float(np.max(np.abs(res.u - prev_u)))
                     if res.controller != prev_c:
-                        jump_at, left, n_sw = max(jump_at, du), N, n_sw + 1
+                        jump_at, left, n_sw = max(jump_at, du), n, n_sw + 1
                     elif left > 0:
                         jump_during = max(jump_during, du)
                     else:
@@ -277,91 +376,73 @@ def torque_jumps(bank_for, sweep_steps: int = 1500):
     return out
 
 
+def targets_of(m: dict) -> dict:
+    """The flight step's targets (module docstring) on one :func:`summary`."""
+    return {
+        "median_step_le_20us": m["step_median_us"] <= 20.0,
+        "median_step_le_4x_raw": m["ratio_step_to_raw"] <= 4.0,
+        "median_switch_step_le_60us": m["switch_step_median_us"] <= 60.0,
+        "median_switch_step_le_2x_steady": m["ratio_switch_to_steady"] <= 2.0,
+        "thrust_cost_le_1us_every_step": m["thrust_cost_us"] <= 1.0,
+        "thrust_cost_le_1us_at_50Hz": m["thrust50_cost_us"] <= 1.0,
+        "thrust_overhead_le_1us": m["thrust_overhead_us"] <= 1.0,
+    }
+
+
 def main(argv=None) -> int:
+    from bankc.runtime.bank import SWITCHING_MODES
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="10,000 steps instead of 50,000")
     ap.add_argument("--bank", help="bank file (default: the synthetic paper-like bank)")
+    ap.add_argument("--mode", choices=SWITCHING_MODES,
+                    help="soft-switching mode (default: the bank's when the C library runs it, else moves)")
     ap.add_argument("--box", action="store_true",
                     help="synthetic bank with the torque box alone (no rotor rows)")
     args = ap.parse_args(argv)
     steps = 10_000 if args.quick else 50_000
 
     if args.bank:
-        from dataclasses import replace
-
         from bankc.runtime import load_bank
 
-        base = load_bank(args.bank)
-
-        def bank_for(lam, mode):
-            return replace(base, lam=lam, mode=mode)
-        label = args.bank
+        bank, label = load_bank(args.bank), args.bank
     else:
-        cache = {}
-
-        def bank_for(lam, mode):
-            if (lam, mode) not in cache:
-                cache[(lam, mode)] = synthetic_bank(lam, mode, box=args.box)
-            return cache[(lam, mode)]
+        bank = synthetic_bank(box=args.box)
         label = ("synthetic 10x10 grid, 15 controllers, "
                  + ("torque box only" if args.box else "rotor polytope (4 rows per input)"))
+    mode = args.mode or default_mode(bank)
 
-    results = {}
-    for mode in ("weights", "models"):
-        bank = bank_for(0.5, mode)
-        r = timed_run(bank, steps)
-        sw, st = r["switching"], r["starts"]
-        step, raw, floor = r["step"], r["raw"], r["floor"]
-        results[mode] = dict(
-            steps=steps,
-            switch_steps=int(sw.sum()),
-            switch_starts=int(st.sum()),
-            step_median_us=float(np.median(step)),
-            step_p99_us=float(np.percentile(step, 99)),
-            raw_median_us=float(np.median(raw)),
-            raw_p99_us=float(np.percentile(raw, 99)),
-            floor_median_us=float(np.median(floor)),
-            thrust_step_median_us=float(np.median(r["thrust"])),
-            thrust_cost_us=float(np.median(r["thrust"]) - np.median(step)),
-            thrust50_step_median_us=float(np.median(r["thrust50"])),
-            thrust50_cost_us=float(np.median(r["thrust50"]) - np.median(step)),
-            thrust_overhead_us=float(np.median(r["tiny"]) - np.median(step)),
-            thrust_paired_us=float(np.median(r["thrust"] - step)),
-            thrust_steady_cost_us=float(np.median(r["thrust"][~sw]) - np.median(step[~sw])),
-            thrust_iterations_mean=float(r["thrust_iterations"].mean()),
-            ratio_step_to_raw=float(np.median(step) / np.median(raw)),
-            steady_step_median_us=float(np.median(step[~sw])),
-            switch_step_median_us=float(np.median(step[sw])) if sw.any() else math.nan,
-            switch_step_p99_us=float(np.percentile(step[sw], 99)) if sw.any() else math.nan,
-            switch_raw_median_us=float(np.median(raw[sw])) if sw.any() else math.nan,
-            iterations_mean=float(r["iterations"].mean()),
-            iterations_max=int(r["iterations"].max()),
-            raw_iterations_mean=float(r["raw_iterations"].mean()),
-        )
-    lmpc = lmpc_median(bank_for(0.5, "weights"), steps)
-    jumps = torque_jumps(bank_for)
+    m = summary(timed_run(bank, steps, mode))
+    results = {mode: m}
+    lmpc = lmpc_median(bank, steps)
+    jumps = torque_jumps(bank)
 
-    print(f"bank: {label}; {steps} steps per mode; python {platform.python_version()}, "
-          f"numpy {np.__version__}")
+    print(f"bank: {label}; mode {mode}; N = {bank.horizon}, {bank.n_blocks} blocks "
+          f"({3 * bank.n_blocks} QP variables), {bank.n_controllers} controllers; {steps} steps; "
+          f"python {platform.python_version()}, numpy {np.__version__}")
     print()
     hdr = (f"{'mode':8s} {'step med':>9s} {'step p99':>9s} {'raw med':>8s} {'floor':>6s} "
            f"{'step/raw':>8s} {'steady':>7s} {'switch med':>10s} {'switch p99':>10s} "
-           f"{'#switch':>7s} {'iters':>6s}")
+           f"{'sw/steady':>9s} {'#switch':>7s} {'iters':>6s}")
     print(hdr + "   (us)")
-    for mode, m in results.items():
-        print(f"{mode:8s} {m['step_median_us']:9.2f} {m['step_p99_us']:9.2f} {m['raw_median_us']:8.2f} "
+    for name, m in results.items():
+        print(f"{name:8s} {m['step_median_us']:9.2f} {m['step_p99_us']:9.2f} {m['raw_median_us']:8.2f} "
               f"{m['floor_median_us']:6.2f} {m['ratio_step_to_raw']:8.2f} "
               f"{m['steady_step_median_us']:7.2f} {m['switch_step_median_us']:10.2f} "
-              f"{m['switch_step_p99_us']:10.2f} {m['switch_steps']:7d} {m['iterations_mean']:6.2f}")
+              f"{m['switch_step_p99_us']:10.2f} {m['ratio_switch_to_steady']:9.2f} "
+              f"{m['switch_steps']:7d} {m['iterations_mean']:6.2f}")
+        print(f"{name}: raw DAQP solve of the same QPs: steady {m['steady_raw_median_us']:.2f} us, "
+              f"switch {m['switch_raw_median_us']:.2f} us; DAQP iterations per step "
+              f"{m['raw_iterations_mean']:.2f}")
     print(f"LMPC step median: {lmpc:.2f} us")
-    for mode, m in results.items():
-        print(f"{mode}: thrust changing every step: step median {m['thrust_step_median_us']:.2f} us, "
+    for name, m in results.items():
+        print(f"{name}: thrust changing every step: step median {m['thrust_step_median_us']:.2f} us, "
               f"the argument costs {m['thrust_cost_us']:+.2f} us; at 50 Hz (every 5th step): "
               f"{m['thrust50_step_median_us']:.2f} us, costs {m['thrust50_cost_us']:+.2f} us")
-        print(f"{mode}: of which the argument's own overhead (bounds moved by 1e-9 every step, same QPs): "
-              f"{m['thrust_overhead_us']:+.2f} us; DAQP iterations per step {m['thrust_iterations_mean']:.2f} "
+        print(f"{name}: of which the argument's own overhead (bounds moved by 1e-9 every step, same QPs): "
+              f"{m['thrust_overhead_us']:+.2f} us; solver iterations per step {m['thrust_iterations_mean']:.2f} "
               f"with the +-30 % thrust, {m['iterations_mean']:.2f} without")
-        print(f"{mode}: the same every-step cost as the median of the per-step differences (same states, "
+        print(f"{name}: the same every-step cost as the median of the per-step differences (same states, "
               f"paired): {m['thrust_paired_us']:+.2f} us; between the medians of the steps outside a "
               f"switch: {m['thrust_steady_cost_us']:+.2f} us")
     print()
@@ -370,18 +451,10 @@ def main(argv=None) -> int:
     for j in jumps:
         print(f"{j['mode']:8s} {j['lam']:6.1f} {j['switches']:8d} {j['jump_at_switch']:14.5f} "
               f"{j['jump_during_switch']:11.5f} {j['jump_elsewhere']:14.5f} {j['largest_torque']:8.4f}")
-    targets = {
-        "median_step_le_20us": all(m["step_median_us"] <= 20.0 for m in results.values()),
-        "median_step_le_4x_raw": all(m["ratio_step_to_raw"] <= 4.0 for m in results.values()),
-        "median_switch_step_le_60us": all(m["switch_step_median_us"] <= 60.0
-                                          for m in results.values()),
-        "thrust_cost_le_1us_every_step": all(m["thrust_cost_us"] <= 1.0 for m in results.values()),
-        "thrust_cost_le_1us_at_50Hz": all(m["thrust50_cost_us"] <= 1.0 for m in results.values()),
-        "thrust_overhead_le_1us": all(m["thrust_overhead_us"] <= 1.0 for m in results.values()),
-    }
+    targets = targets_of(results[mode])
     print()
     print("targets: " + ", ".join(f"{k}={'yes' if v else 'NO'}" for k, v in targets.items()))
-    print(json.dumps({"benchmark": "bench_runtime", "bank": label, "steps": steps,
+    print(json.dumps({"benchmark": "bench_runtime", "bank": label, "mode": mode, "steps": steps,
                       "modes": results, "lmpc_step_median_us": lmpc, "torque_jumps": jumps,
                       "targets": targets, "python": platform.python_version(),
                       "numpy": np.__version__}))
