@@ -1,21 +1,28 @@
-"""Flight code in C (issue 16): the exported C step beside the Python step and the raw DAQP solve.
+"""Flight code in C: the exported C step beside the Python step and the raw DAQP solve.
 
 Plain script::
 
     python benchmarks/bench_export.py              # 30,000 steps per round, 3 rounds
     python benchmarks/bench_export.py --quick      # 6,000
-    python benchmarks/bench_export.py --bank banks/paper.h5
+    python benchmarks/bench_export.py --bank banks/flight.h5 [--mode moves]
 
 Prints a table, then one JSON line. One run measures, on the trajectory of
-``bench_runtime.py`` (roll and pitch sweeping the envelope: many controller changes, soft
-switches with blended QPs):
+``bench_runtime.py`` (roll and pitch sweeping the envelope: many controller changes and
+soft switches), in the switching mode ``--mode`` (default: the bank's when the C library
+runs it, else "moves"; :func:`bankc.export.constants.exportable_modes`):
 
 * ``python step``: ``MMPC.step`` and ``raw solve``: ``daqp.Model.update`` + ``solve`` of the
   same QPs, both from ``bench_runtime.timed_run`` (its definitions, interleaved by blocks);
+  ``steady`` and ``switch``: the steps outside and inside a soft switch;
 * ``C step``: ``bench_step`` of the exported library (``-O2 -ffp-contract=off``) in a plain
-  C program, each step timed with ``clock_gettime(CLOCK_MONOTONIC)``; ``C blended step``:
-  its steps inside a soft switch (the blended QP is built and refactorized);
+  C program, each step timed with ``clock_gettime(CLOCK_MONOTONIC)``; ``C steady`` and
+  ``C switch``: its steps outside and inside a soft switch (mode "moves": both controllers'
+  QPs solved, their first moves blended);
 * ``python-on-C step``: ``MMPC(bank, backend="c").step`` (cffi), timed as the Python step.
+
+Targets: C step median <= 1.5 us, C switch step <= 10 us, python-on-C <= 3 us and >= 3x
+faster than the Python step; the switch-step median <= 2x the steady-step median, in
+Python and in C, of the same run.
 
 The rounds alternate the four so that machine load hits all alike; medians and p99 are over
 every round's samples. Wall times on a shared machine are noisy: read the medians and the
@@ -38,10 +45,14 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from bench_runtime import timed_run, trajectory  # noqa: E402
+from bench_runtime import default_mode, timed_run, trajectory  # noqa: E402
 
-TARGETS = {"c_step_median_le_1.5us": ("c_step", 1.5), "c_blended_median_le_10us": ("c_blended", 10.0),
+#: target name -> (sample, largest median in us)
+TARGETS = {"c_step_median_le_1.5us": ("c_step", 1.5), "c_switch_median_le_10us": ("c_switch", 10.0),
            "python_on_c_median_le_3us": ("python_on_c", 3.0)}
+#: target name -> (switch sample, steady sample, largest ratio of their medians)
+RATIO_TARGETS = {"python_switch_le_2x_steady": ("python_switch", "python_steady", 2.0),
+                 "c_switch_le_2x_steady": ("c_switch", "c_steady", 2.0)}
 
 _DRIVER = r"""
 #define _POSIX_C_SOURCE 199309L
@@ -79,17 +90,16 @@ int main(int argc, char **argv)
     f = fopen(argv[2], "wb");
     if (f == NULL || fwrite(out, sizeof *out, (size_t)n * 2, f) != (size_t)n * 2) return 4;
     fclose(f);
-    bench_free(&ws);
     return 0;
 }
 """
 
 
-def build_c_bench(bank, folder: Path) -> Path:
-    """The exported library of ``bank`` (prefix ``bench``) and the timing driver, -O2."""
+def build_c_bench(bank, folder: Path, mode: str) -> Path:
+    """The exported library of ``bank`` in ``mode`` (prefix ``bench``) and the timing driver, -O2."""
     from bankc.export import build, export_bank
 
-    ex = export_bank(bank, folder / "lib", prefix="bench")
+    ex = export_bank(bank, folder / "lib", prefix="bench", mode=mode)
     (folder / "driver.c").write_text(_DRIVER)
     exe = folder / "c_bench"
     build.compile_program([folder / "driver.c", *build.library_sources(ex.directory, "bench")], exe,
@@ -111,10 +121,10 @@ def c_step_times(exe: Path, x, ref, folder: Path):
     return out[:, 0] / 1e3, out[:, 1].astype(bool)
 
 
-def python_on_c_times(bank, x, ref):
+def python_on_c_times(bank, mode: str, x, ref):
     from bankc.runtime import MMPC
 
-    ctl = MMPC(bank, backend="c")
+    ctl = MMPC(bank, backend="c", mode=mode)
     t = np.empty(len(x))
     pc = time.perf_counter_ns
     gc_was = gc.isenabled()
@@ -133,56 +143,80 @@ def python_on_c_times(bank, x, ref):
 
 def _stats(a) -> dict:
     a = np.asarray(a)
+    if not a.size:
+        return dict(median_us=float("nan"), p99_us=float("nan"), n=0)
     return dict(median_us=float(np.median(a)), p99_us=float(np.percentile(a, 99)), n=int(a.size))
 
 
 def main(argv=None) -> int:
+    from bankc.export.constants import exportable_modes
+    from bankc.runtime.bank import SWITCHING_MODES
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="6,000 steps per round instead of 30,000")
     ap.add_argument("--bank", default="banks/tuned.h5", help="bank file (relative to the repository or absolute)")
+    ap.add_argument("--mode", choices=SWITCHING_MODES,
+                    help="soft-switching mode (default: the bank's when the C library runs it, else moves)")
     ap.add_argument("--rounds", type=int, default=3)
     a = ap.parse_args(argv)
     from bankc.export.build import OPT, find_compiler
     from bankc.runtime import load_bank
 
     bank = load_bank(a.bank if Path(a.bank).is_absolute() or Path(a.bank).exists() else ROOT / a.bank)
+    mode = a.mode or default_mode(bank)
+    if mode not in exportable_modes(bank):
+        ap.error(f"the C library of this bank runs mode {' or '.join(exportable_modes(bank))}, not {mode}")
     steps = 6_000 if a.quick else 30_000
     x, ref = trajectory(steps)
-    samples = {k: [] for k in ("python", "raw", "python_blended", "c_step", "c_blended", "python_on_c")}
-    switch_steps = 0
+    keys = ("python", "python_steady", "python_switch", "raw", "c_step", "c_steady", "c_switch",
+            "python_on_c")
+    samples = {k: [] for k in keys}
+    switch_steps = c_switch_steps = 0
     with tempfile.TemporaryDirectory(prefix="bench-export-") as tmp:
-        exe = build_c_bench(bank, Path(tmp))
-        python_on_c_times(bank, x[:500], ref[:500])  # build (or load) the cffi module first
+        exe = build_c_bench(bank, Path(tmp), mode)
+        python_on_c_times(bank, mode, x[:500], ref[:500])  # build (or load) the cffi module first
         for _ in range(a.rounds):
-            r = timed_run(bank, steps)
+            r = timed_run(bank, steps, mode)
+            sw = r["switching"]
             samples["python"].append(r["step"])
+            samples["python_steady"].append(r["step"][~sw])
+            samples["python_switch"].append(r["step"][sw])
             samples["raw"].append(r["raw"])
-            samples["python_blended"].append(r["step"][r["switching"]])
-            tc, sw = c_step_times(exe, x, ref, Path(tmp))
-            samples["c_step"].append(tc)
-            samples["c_blended"].append(tc[sw])
             switch_steps = int(sw.sum())
-            samples["python_on_c"].append(python_on_c_times(bank, x, ref))
+            tc, csw = c_step_times(exe, x, ref, Path(tmp))
+            samples["c_step"].append(tc)
+            samples["c_steady"].append(tc[~csw])
+            samples["c_switch"].append(tc[csw])
+            c_switch_steps = int(csw.sum())
+            samples["python_on_c"].append(python_on_c_times(bank, mode, x, ref))
     res = {k: _stats(np.concatenate(v)) for k, v in samples.items()}
     speedup = res["python"]["median_us"] / res["python_on_c"]["median_us"]
+    ratios = {name: res[sw]["median_us"] / res[st]["median_us"] for name, (sw, st, _) in RATIO_TARGETS.items()}
     targets = {name: res[key]["median_us"] <= limit for name, (key, limit) in TARGETS.items()}
     targets["python_on_c_ge_3x_faster"] = speedup >= 3.0
-    label = {"python": "python step (MMPC.step)", "raw": "raw DAQP solve (daqp.Model)",
-             "python_blended": "python blended step", "c_step": "C step",
-             "c_blended": "C blended step", "python_on_c": "python-on-C step"}
-    print(f"bank {a.bank}; {a.rounds} rounds x {steps} steps ({switch_steps} steps per round in a soft "
-          f"switch); C: {find_compiler()} {' '.join(OPT)}; python {platform.python_version()}")
+    targets.update({name: ratios[name] <= limit for name, (_, _, limit) in RATIO_TARGETS.items()})
+    label = {"python": "python step (MMPC.step)", "python_steady": "python steady step",
+             "python_switch": "python switch step", "raw": "raw DAQP solve (daqp.Model)",
+             "c_step": "C step", "c_steady": "C steady step", "c_switch": "C switch step",
+             "python_on_c": "python-on-C step"}
+    print(f"bank {a.bank}; mode {mode}; N = {bank.horizon}, {bank.n_blocks} blocks, {bank.n_controllers} "
+          f"controllers; {a.rounds} rounds x {steps} steps ({switch_steps} steps per round in a soft switch, "
+          f"{c_switch_steps} in C); C: {find_compiler()} {' '.join(OPT)}; python {platform.python_version()}")
     print()
     print(f"{'':30s} {'median':>8s} {'p99':>8s}   (us)")
     for key, name in label.items():
         print(f"{name:30s} {res[key]['median_us']:8.2f} {res[key]['p99_us']:8.2f}")
     print(f"\npython step / python-on-C step: {speedup:.2f}x; python step / C step: "
           f"{res['python']['median_us'] / res['c_step']['median_us']:.1f}x")
+    print(f"switch / steady step medians: python {ratios['python_switch_le_2x_steady']:.2f}x, "
+          f"C {ratios['c_switch_le_2x_steady']:.2f}x")
     print("targets: " + ", ".join(f"{k}={'yes' if v else 'NO'}" for k, v in targets.items()))
-    print(json.dumps({"benchmark": "bench_export", "bank": a.bank, "rounds": a.rounds, "steps": steps,
-                      "switch_steps_per_round": switch_steps, "results": res,
-                      "speedup_python_over_python_on_c": speedup, "targets": targets,
-                      "compiler": find_compiler(), "flags": OPT, "python": platform.python_version()}))
+    print(json.dumps({"benchmark": "bench_export", "bank": a.bank, "mode": mode, "rounds": a.rounds,
+                      "steps": steps, "switch_steps_per_round": switch_steps,
+                      "c_switch_steps_per_round": c_switch_steps, "results": res,
+                      "speedup_python_over_python_on_c": speedup, "switch_to_steady": ratios,
+                      "targets": targets, "compiler": find_compiler(), "flags": OPT,
+                      "python": platform.python_version()}))
     return 0
 
 
