@@ -340,14 +340,34 @@ def lmpc_median(bank, steps: int) -> float:
     return float(np.median(t) / 1e3)
 
 
+#: The tracking error of the torque-jump sweep, x - x_ref (rad, rad/s), before scaling.
+SWEEP_ERROR = np.array([-0.1, 0.05, 0.0, 0.02, 0.02, 0.0])
+
+
+def sweep_error_scale(bank, margin: float = 0.5) -> float:
+    """The factor (<= 1) on :data:`SWEEP_ERROR` that keeps every controller's unconstrained
+    first move K0 e within ``margin`` of the box and of the input rows' stored bounds: the
+    sweep's torques then stay inside the bounds, so a jump is the switch's, not a saturation's."""
+    u = np.einsum("cij,j->ci", bank.K0, SWEEP_ERROR)  # (Mr, 3) N*m
+    with np.errstate(divide="ignore"):
+        room = np.min(np.where(u > 0, bank.u_max / u, np.where(u < 0, bank.u_min / u, np.inf)))
+        if bank.input_rows.size:
+            g = u @ bank.input_rows.T  # (Mr, ni)
+            room = min(room, np.min(np.where(g > 0, bank.input_max / g,
+                                             np.where(g < 0, bank.input_min / g, np.inf))))
+    return float(min(1.0, margin * room))
+
+
 def torque_jumps(bank, sweep_steps: int = 1500):
-    """Largest |du|_inf at switch instants / during switches / elsewhere on a roll sweep."""
+    """Largest |du|_inf at switch instants / during switches / elsewhere on a roll sweep,
+    tracked with the error :data:`SWEEP_ERROR` x :func:`sweep_error_scale`."""
     from bankc.runtime import MMPC
     from bankc.runtime.bank import SWITCHING_MODES
 
     out = []
     t = np.arange(sweep_steps) * TS
     roll_rate = np.deg2rad(110.0) / (sweep_steps * TS)  # -55 -> +55 deg
+    e = SWEEP_ERROR * sweep_error_scale(bank)
     for mode in SWITCHING_MODES:
         for lam in (0.0, 0.5):
             ctl = MMPC(bank, lam=lam, mode=mode)
@@ -357,8 +377,8 @@ def torque_jumps(bank, sweep_steps: int = 1500):
             for k in range(sweep_steps):
                 roll = np.deg2rad(-55.0) + roll_rate * t[k]
                 # tracking a roll ramp: small errors, so the torques stay inside the bounds
-                x = np.array([roll, 0.05, 0.0, roll_rate + 0.02, 0.02, 0.0])
-                res = ctl.step(x, [roll + 0.1, 0.0, 0.0, roll_rate, 0.0, 0.0])
+                x = np.array([roll, 0.0, 0.0, roll_rate, 0.0, 0.0]) + e
+                res = ctl.step(x, [roll, 0.0, 0.0, roll_rate, 0.0, 0.0])
                 if prev_u is not None:
                     du = float(np.max(np.abs(res.u - prev_u)))
                     if res.controller != prev_c:
@@ -447,7 +467,8 @@ def main(argv=None) -> int:
               f"switch: {m['thrust_steady_cost_us']:+.2f} us")
     print()
     print(f"{'mode':8s} {'lambda':>6s} {'switches':>8s} {'|du| at switch':>14s} "
-          f"{'|du| during':>11s} {'|du| elsewhere':>14s} {'max |u|':>8s}   (N m, max over the sweep)")
+          f"{'|du| during':>11s} {'|du| elsewhere':>14s} {'max |u|':>8s}   (N m, max over the sweep; "
+          f"tracking error x {sweep_error_scale(bank):.3g})")
     for j in jumps:
         print(f"{j['mode']:8s} {j['lam']:6.1f} {j['switches']:8d} {j['jump_at_switch']:14.5f} "
               f"{j['jump_during_switch']:11.5f} {j['jump_elsewhere']:14.5f} {j['largest_torque']:8.4f}")
@@ -456,6 +477,7 @@ def main(argv=None) -> int:
     print("targets: " + ", ".join(f"{k}={'yes' if v else 'NO'}" for k, v in targets.items()))
     print(json.dumps({"benchmark": "bench_runtime", "bank": label, "mode": mode, "steps": steps,
                       "modes": results, "lmpc_step_median_us": lmpc, "torque_jumps": jumps,
+                      "sweep_error_scale": sweep_error_scale(bank),
                       "targets": targets, "python": platform.python_version(),
                       "numpy": np.__version__}))
     return 0

@@ -12,7 +12,7 @@ wt=$(mktemp -d)
 trap 'git worktree remove --force "$wt" >/dev/null 2>&1 || true' EXIT
 git worktree add --detach "$wt" "$rev" >/dev/null 2>&1
 here=$(pwd)
-median() { sed -n '/^mode  *step med/,/^LMPC step median/p' | grep -E '^(weights|models) ' | awk '{printf "%s %s  ", $1, $2}'; }
+median() { sed -n '/^mode  *step med/,/^LMPC step median/p' | grep -E '^(weights|models|moves) ' | awk '{printf "%s %s  ", $1, $2}'; }
 echo "step medians (us), synthetic bank, --quick; REV = $rev ($(git rev-parse --short "$rev")), HEAD = $(git rev-parse --short HEAD)"
 for r in $(seq "$rounds"); do
   old=$(cd "$wt" && PYTHONPATH="$wt" python benchmarks/bench_runtime.py --quick | median)
