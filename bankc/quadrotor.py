@@ -39,8 +39,10 @@ to the exact inverse of eq. 3 whenever the demand lies in the polytope.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -53,6 +55,9 @@ __all__ = [
     "attitude_distance",
     "scale_into_rows",
     "Rotors",
+    "Multirotor",
+    "LAYOUTS",
+    "layout_geometry",
 ]
 
 GRAVITY = 9.81  # m/s^2, as in the paper (eq. 4)
@@ -218,10 +223,17 @@ class Rotors:
     speed_min: float
     speed_max: float
 
+    n_rotors = 4
+
     @classmethod
-    def of(cls, vehicle) -> Rotors:
+    def of(cls, vehicle) -> Rotors | Multirotor:
         """From any object with ``arm_length``, ``k_thrust``, ``k_torque``,
-        ``rotor_speed_min``, ``rotor_speed_max`` (a config, a bank, a simulated vehicle)."""
+        ``rotor_speed_min``, ``rotor_speed_max`` (a config, a bank, a simulated vehicle):
+        the paper's "+" :class:`Rotors`, or a :class:`Multirotor` when its
+        ``rotor_positions`` (and ``rotor_moment_ratios``) are not None."""
+        positions = getattr(vehicle, "rotor_positions", None)
+        if positions is not None:
+            return Multirotor.of(vehicle)
         return cls(float(vehicle.arm_length), float(vehicle.k_thrust), float(vehicle.k_torque),
                    float(vehicle.rotor_speed_min), float(vehicle.rotor_speed_max))
 
@@ -293,6 +305,14 @@ class Rotors:
         w_min, w_max = self.speed_sq_bounds
         L, n = self.level(thrust), self.row_norm
         return (w_min - L) / n, (w_max - L) / n
+
+    def bound_rule(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The rows' bounds as ``lo = (a_lo - T s) k``, ``hi = (a_hi - T s) k`` per row, the
+        form the runtime and the C step evaluate at the commanded thrust T (N): here
+        a = w_min, w_max, s = 1 / (4 kT), k = 1 / n on every row. Each shape (4,)."""
+        w_min, w_max = self.speed_sq_bounds
+        one = np.ones(4)
+        return w_min * one, w_max * one, one / (4.0 * self.k_thrust), one / self.row_norm
 
     def torque_extent(self, thrust: float) -> np.ndarray:
         """Largest |tau| on each axis alone inside the polytope at thrust T, N*m, shape (3,).
@@ -379,3 +399,288 @@ class Rotors:
         d = min(max(q * tz, d_lo), max(d_lo, d_hi))
         w = np.array([L - b - d, L + a + d, L + b - d, L - a + d])
         return np.clip(w, w_min, w_max)  # removes rounding only
+
+
+# --- any rotor layout ----------------------------------------------------------------------------
+
+#: Layout presets: name -> (rotor count, azimuth of the first rotor in deg). "plus" is eq. 3
+#: itself (:class:`Rotors`); the others put n rotors at the arm length l, azimuths
+#: psi_k = psi_0 + 360 k / n deg clockwise from forward seen from above, spins alternating
+#: from counter-clockwise (PX4's spin pattern for quad_x, hexa_x and octo_x).
+LAYOUTS = {"plus": (4, None), "x": (4, 45.0), "hexa_x": (6, 30.0), "hexa_plus": (6, 0.0),
+           "octo_x": (8, 22.5), "octo_plus": (8, 0.0)}
+
+
+def layout_geometry(layout: str, arm_length: float, k_thrust: float, k_torque: float):
+    """Rotor positions and moment ratios of a preset (:data:`LAYOUTS`), or None for "plus".
+
+    Parameters
+    ----------
+    layout : str
+        A key of :data:`LAYOUTS`.
+    arm_length : float
+        l in m.
+    k_thrust, k_torque : float
+        kT (N*s^2/rad^2) and kQ (N*m*s^2/rad^2): every rotor's moment ratio is +-kQ / kT.
+
+    Returns
+    -------
+    (positions, moment_ratios) : ndarray, shapes (n, 2), (n,), or None
+        [px, py] in m (body x forward, y right, PX4's CA_ROTORn_PX / PY) and km in m
+        (PX4's CA_ROTORn_KM: yaw torque per thrust, > 0 for a counter-clockwise rotor).
+    """
+    n, psi0 = LAYOUTS[layout]
+    if psi0 is None:
+        return None
+    psi = np.radians(psi0 + 360.0 * np.arange(n) / n)
+    positions = arm_length * np.column_stack([np.cos(psi), np.sin(psi)])
+    km = (k_torque / k_thrust) * np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
+    return positions, km
+
+
+def _faces(gens: np.ndarray) -> np.ndarray:
+    """Facet normals of the zonotope sum_i [w_min, w_max] g_i in R^d, d = 1 + k (the first
+    coordinate the thrust), one per pair of opposite facets: each normal is orthogonal to
+    d - 1 generators of rank d - 1, scaled to a unit torque part (its first nonzero torque
+    component positive), duplicates removed. Shape (ni, d)."""
+    n, d = gens.shape
+    out: list[np.ndarray] = []
+    scale = float(np.abs(gens).max())
+    for idx in itertools.combinations(range(n), d - 1):
+        sub = gens[list(idx)] / scale
+        _, sv, vt = np.linalg.svd(sub)
+        if sv[-1] < 1e-9 * sv[0]:
+            continue  # dependent generators span no facet
+        c = vt[-1]
+        norm = float(np.linalg.norm(c[1:]))
+        if norm < 1e-12:
+            continue  # a pure thrust face: the thrust range, not a torque row
+        c = c / norm
+        lead = c[1:][np.abs(c[1:]) > 1e-12][0]
+        c = c if lead > 0 else -c
+        if not any(np.allclose(c, o, rtol=0, atol=1e-9) for o in out):
+            out.append(c)
+    return np.array(out)
+
+
+@dataclass(frozen=True, eq=False)
+class Multirotor:
+    """n >= 4 rotors anywhere in the body's x-y plane, with one thrust coefficient and
+    their speed limits; the :class:`Rotors` interface for any layout.
+
+    With the mixer M (4 x n) of ``[T, tau] = M w``, column i
+    ``kT [1, -py_i, px_i, km_i]`` (rotor i's thrust kT w_i acts at (px_i, py_i) along -z in
+    body x forward, y right, z down; km_i its yaw torque per thrust), the wrenches the rotors
+    make are the zonotope Z = M [w_min, w_max]^n, and the torques at thrust T are its slice
+    P(T) = {tau : (T, tau) in Z}. A facet of Z has a normal c orthogonal to three columns
+    of M; with h(c) = sum_i max(c.M_i w_min, c.M_i w_max) its support, the slice is::
+
+        sum_i min(p_i w_min, p_i w_max) - c_T T <= G tau <= sum_i max(p_i w_min, p_i w_max) - c_T T
+
+    with p = M^T c and G = c[1:] unit rows, independent of T, the bounds affine in T (the
+    "+" rows of eq. 3 are the case n = 4, c the rows of M^-1). Support of P(T) in a
+    direction u, the greedy LP max {u.A w : sum w = T / kT, w in the box} (A the torque rows
+    of M): raise the rotors of largest u.A_i to w_max first.
+
+    Attributes
+    ----------
+    positions : ndarray, shape (n, 2)
+        [px, py] in m.
+    moment_ratios : ndarray, shape (n,)
+        km in m (> 0: counter-clockwise seen from above).
+    k_thrust : float
+        kT in N*s^2/rad^2.
+    speed_min, speed_max : float
+        rad/s.
+    """
+
+    positions: np.ndarray
+    moment_ratios: np.ndarray
+    k_thrust: float
+    speed_min: float
+    speed_max: float
+
+    def __post_init__(self):
+        for name in ("positions", "moment_ratios"):
+            a = np.array(getattr(self, name), dtype=float)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+
+    @classmethod
+    def of(cls, vehicle) -> Multirotor:
+        """From an object with ``rotor_positions``, ``rotor_moment_ratios``, ``k_thrust``,
+        ``rotor_speed_min``, ``rotor_speed_max``."""
+        return cls(vehicle.rotor_positions, vehicle.rotor_moment_ratios, float(vehicle.k_thrust),
+                   float(vehicle.rotor_speed_min), float(vehicle.rotor_speed_max))
+
+    @property
+    def n_rotors(self) -> int:
+        return int(self.moment_ratios.size)
+
+    @property
+    def speed_sq_bounds(self) -> tuple[float, float]:
+        """(w_min, w_max) in rad^2/s^2."""
+        return self.speed_min**2, self.speed_max**2
+
+    @cached_property
+    def _mixer(self) -> np.ndarray:
+        px, py = self.positions[:, 0], self.positions[:, 1]
+        M = self.k_thrust * np.vstack([np.ones_like(px), -py, px, self.moment_ratios])
+        M.setflags(write=False)
+        return M
+
+    def mixer_matrix(self) -> np.ndarray:
+        """M: [T, tau_x, tau_y, tau_z] = M w, shape (4, n)."""
+        return self._mixer.copy()
+
+    def wrench(self, w) -> tuple[float, np.ndarray]:
+        """Thrust (N) and body torque (N*m, shape (3,)) for w, shape (n,)."""
+        v = self._mixer @ np.asarray(w, dtype=float)
+        return float(v[0]), v[1:]
+
+    def level(self, thrust: float) -> float:
+        """T / (n kT) in rad^2/s^2: the common w of the rotors at thrust T."""
+        return thrust / (self.n_rotors * self.k_thrust)
+
+    @cached_property
+    def _rule(self):
+        C = _faces(self._mixer.T)
+        w_min, w_max = self.speed_sq_bounds
+        p = C @ self._mixer  # (ni, n): each row's c . M_i
+        a_lo = np.minimum(p * w_min, p * w_max).sum(axis=1)
+        a_hi = np.maximum(p * w_min, p * w_max).sum(axis=1)
+        G = np.ascontiguousarray(C[:, 1:])
+        for a in (G, a_lo, a_hi):
+            a.setflags(write=False)
+        return G, a_lo, a_hi, C[:, 0].copy()
+
+    def rows(self) -> np.ndarray:
+        """Unit rows G, shape (ni, 3), independent of the thrust."""
+        return self._rule[0].copy()
+
+    def bound_rule(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(a_lo, a_hi, s, k) of ``lo = (a_lo - T s) k``, ``hi = (a_hi - T s) k`` (k = 1)."""
+        _, a_lo, a_hi, s = self._rule
+        return a_lo.copy(), a_hi.copy(), s.copy(), np.ones_like(s)
+
+    def row_bounds(self, thrust: float) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds of lo <= G tau <= hi at collective thrust T (N), each shape (ni,), N*m."""
+        _, a_lo, a_hi, s = self._rule
+        return a_lo - thrust * s, a_hi - thrust * s
+
+    @cached_property
+    def thrust_range(self) -> tuple[float, float]:
+        """(T_min, T_max) in N: the thrusts at which the rotors make zero torque
+        (lo(T) <= 0 <= hi(T) on every row)."""
+        w_min, w_max = self.speed_sq_bounds
+        n, kT = self.n_rotors, self.k_thrust
+        t_lo, t_hi = n * kT * w_min, n * kT * w_max
+        _, a_lo, a_hi, s = self._rule
+        for lo, hi, si in zip(a_lo.tolist(), a_hi.tolist(), s.tolist()):
+            if abs(si) < 1e-15:
+                if lo > 0 or hi < 0:
+                    return (math.nan, math.nan)
+                continue
+            a, b = sorted((lo / si, hi / si))  # a_lo <= s T <= a_hi
+            t_lo, t_hi = max(t_lo, a), min(t_hi, b)
+        return (t_lo, t_hi)
+
+    def support(self, thrust: float, direction) -> float:
+        """max u . tau over P(T) (N*m for a unit u); -inf when T is out of reach."""
+        w_min, w_max = self.speed_sq_bounds
+        c = np.asarray(direction, dtype=float) @ self._mixer[1:]
+        return self._greedy(c, thrust / self.k_thrust, w_min, w_max)
+
+    @staticmethod
+    def _greedy(c: np.ndarray, total: float, w_min: float, w_max: float) -> float:
+        n = c.size
+        room = total - n * w_min
+        if room < -1e-9 * max(1.0, abs(total)) or total > n * w_max * (1 + 1e-12):
+            return -math.inf
+        value = w_min * float(c.sum())
+        for ci in np.sort(c)[::-1].tolist():
+            step = min(max(room, 0.0), w_max - w_min)
+            value += ci * step
+            room -= step
+        return value
+
+    def torque_extent(self, thrust: float) -> np.ndarray:
+        """Largest |tau| on each axis alone inside P(T), N*m, shape (3,)
+        (min of the supports along +e and -e, 0 when negative)."""
+        E = np.eye(3)
+        return np.array([max(0.0, min(self.support(thrust, E[i]), self.support(thrust, -E[i])))
+                         for i in range(3)])
+
+    def torque_extent_any_thrust(self) -> np.ndarray:
+        """Largest |tau| on each axis alone at any producible thrust, N*m, shape (3,).
+
+        Both supports are linear in T between the thrusts kT (k w_max + (n - k) w_min) (the
+        greedy fills whole rotors there), so their minimum peaks at one of those or where
+        the two cross inside a segment."""
+        w_min, w_max = self.speed_sq_bounds
+        n, kT = self.n_rotors, self.k_thrust
+        knots = [kT * (k * w_max + (n - k) * w_min) for k in range(n + 1)]
+        t_lo, t_hi = self.thrust_range
+        E = np.eye(3)
+        out = np.zeros(3)
+        for i in range(3):
+            def f(T, i=i):
+                return self.support(T, E[i]), self.support(T, -E[i])
+            cands = [t for t in knots if t_lo <= t <= t_hi] + [t_lo, t_hi]
+            for a, b in zip(knots[:-1], knots[1:]):
+                (pa, ma), (pb, mb) = f(a), f(b)
+                da, db = pa - ma, pb - mb
+                if da * db < 0:
+                    cands.append(a + (b - a) * da / (da - db))
+            out[i] = max(max(0.0, min(*f(T))) for T in cands)
+        return out
+
+    def box_rule(self, thrust: float) -> np.ndarray:
+        """The per-axis box one axis at a time, N*m, shape (3,): each rotor moves by at most
+        d = min(w_max - L, L - w_min) around the common level L, the thrust unchanged
+        (:meth:`Rotors.box_rule` for any layout)."""
+        w_min, w_max = self.speed_sq_bounds
+        L = self.level(thrust)
+        d = max(0.0, min(w_max - L, L - w_min))
+        E, total = np.eye(3), self.n_rotors * L
+        return np.array([max(0.0, min(self._greedy(s * E[i] @ self._mixer[1:], total, L - d, L + d)
+                                      for s in (1.0, -1.0))) for i in range(3)])
+
+    def contains(self, thrust: float, torque, tol: float = 1e-9) -> bool:
+        """tau lies in P(T), to ``tol`` N*m on every row."""
+        lo, hi = self.row_bounds(thrust)
+        g = self._rule[0] @ np.asarray(torque, dtype=float)
+        return bool(np.all(g >= lo - tol) and np.all(g <= hi + tol))
+
+    # --- what the mixer realizes (PX4's order without airmode, as Rotors.allocate) -------------
+    @cached_property
+    def _xy_rule(self):
+        """Rows and bounds (a_lo, a_hi, s) of the roll/pitch torques some yaw completes:
+        the slice at T of the zonotope of (T, tau_x, tau_y)."""
+        M3 = self._mixer[:3]
+        C = _faces(M3.T)
+        w_min, w_max = self.speed_sq_bounds
+        p = C @ M3
+        return (C[:, 1:], np.minimum(p * w_min, p * w_max).sum(axis=1),
+                np.maximum(p * w_min, p * w_max).sum(axis=1), C[:, 0])
+
+    def realizable(self, thrust: float, torque) -> tuple[float, np.ndarray]:
+        """The (thrust, torque) the rotors realize for a demand: thrust clipped to
+        :attr:`thrust_range`, roll/pitch scaled together (direction kept) to what some yaw
+        completes at that thrust, yaw clipped to what is left. Equal to the demand inside
+        P(T). Returns T (N) and tau (N*m, shape (3,))."""
+        t_lo, t_hi = self.thrust_range
+        T = min(max(float(thrust), t_lo), t_hi)
+        tau = np.asarray(torque, dtype=float).copy()
+        Gxy, a_lo, a_hi, s = self._xy_rule
+        tau[:2] = scale_into_rows(tau[:2], Gxy, a_lo - T * s, a_hi - T * s)
+        G, b_lo, b_hi, t = self._rule
+        lo, hi = b_lo - T * t, b_hi - T * t
+        rest = G[:, :2] @ tau[:2]
+        z_lo, z_hi = -math.inf, math.inf
+        for gz, r, l, h in zip(G[:, 2].tolist(), rest.tolist(), lo.tolist(), hi.tolist()):
+            if abs(gz) > 1e-12:
+                a, b = sorted(((l - r) / gz, (h - r) / gz))
+                z_lo, z_hi = max(z_lo, a), min(z_hi, b)
+        tau[2] = min(max(tau[2], z_lo), max(z_lo, z_hi))
+        return T, tau
