@@ -192,6 +192,12 @@ LAYOUT: tuple[Item, ...] = (
     _i("/vehicle/k_torque", "f8", (), "N*m*s^2/rad^2", "rotor drag-torque coefficient kQ", field="k_torque"),
     _i("/vehicle/rotor_speed_min", "f8", (), "rad/s", "lowest rotor speed", field="rotor_speed_min"),
     _i("/vehicle/rotor_speed_max", "f8", (), "rad/s", "highest rotor speed", field="rotor_speed_max"),
+    _i("/vehicle/rotor_positions", "f8", ("n_rotors", 2), "m",
+       "[px, py] of each rotor (body x forward, y right); absent: the '+' rotors of eq. 3",
+       required=False, field="rotor_positions"),
+    _i("/vehicle/rotor_moment_ratios", "f8", ("n_rotors",), "m",
+       "km of each rotor: yaw torque per thrust, > 0 counter-clockwise seen from above; absent: eq. 3",
+       required=False, field="rotor_moment_ratios"),
     # --- envelope ---------------------------------------------------------------
     _i("/envelope/operating_points", "f8", ("M", 2), "rad", "grid operating points [roll0, pitch0]", field="operating_points"),
     _i("/envelope@kind", "str", (), "", "'grid' (regular roll x pitch grid) or 'list'", field="envelope_kind"),

@@ -33,7 +33,7 @@ __all__ = ["manifest", "json_schema", "SYMBOLS", "DTYPE_KINDS", "MANIFEST_MAX_EN
 
 #: Symbolic dimensions of :data:`LAYOUT`: the smallest value of each.
 SYMBOLS = {"M": 1, "K": 1, "S": 1, "Mr": 1, "N": 1, "NB": 1, "n_roll": 0, "n_pitch": 0, "ni": 0, "nc": 0,
-           "n_pivots": 1}
+           "n_pivots": 1, "n_rotors": 4}
 
 #: Layout kind -> the manifest dtype kinds a reader accepts for it (integers widen to f8).
 DTYPE_KINDS = {"f8": ["float", "int", "uint"], "i8": ["int", "uint"], "str": ["string"], "bool": ["bool"]}

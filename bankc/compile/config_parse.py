@@ -33,6 +33,7 @@ from bankc.compile.config_types import (
 )
 from bankc.errors import ConfigError
 from bankc.format import LAM_RANGE, MIN_GRID_SPACING, SWITCHING_MODES
+from bankc.quadrotor import LAYOUTS, layout_geometry
 
 __all__ = ["check_schema", "build_config", "config_schema"]
 
@@ -80,16 +81,21 @@ def _vehicle(v: dict) -> VehicleConfig:
             "vehicle.torque_limits",
             '"mixer" derives the torque limits from the rotors and cannot be combined with '
             'explicit vehicle.torque_bounds; use "box" or drop torque_bounds')
+    kT = checks.positive("vehicle.k_thrust", v["k_thrust"])
+    layout, positions, km, arm, kQ = _rotor_layout(v, kT)
     vehicle = VehicleConfig(
         mass=checks.positive("vehicle.mass", v["mass"]),
         inertia=inertia,
-        arm_length=checks.positive("vehicle.arm_length", v["arm_length"]),
-        k_thrust=checks.positive("vehicle.k_thrust", v["k_thrust"]),
-        k_torque=checks.positive("vehicle.k_torque", v["k_torque"]),
+        arm_length=arm,
+        k_thrust=kT,
+        k_torque=kQ,
         rotor_speed_min=wmin,
         rotor_speed_max=wmax,
         torque_bounds=tb,
         torque_limits_kind=kind,
+        layout=layout,
+        rotor_positions=positions,
+        rotor_moment_ratios=km,
     )
     # the rotor rows are in every bank: the rotors must hover
     h = vehicle.hover_rotor_speed_sq
@@ -99,7 +105,60 @@ def _vehicle(v: dict) -> VehicleConfig:
             f"the rotors cannot hover: hover speed {math.sqrt(h):.1f} rad/s must lie strictly "
             f"between rotor_speed_min {wmin:g} and rotor_speed_max {wmax:g} rad/s",
         )
+    if positions is not None:
+        t_lo, t_hi = vehicle.rotors.thrust_range
+        if not t_lo < vehicle.hover_thrust < t_hi:  # False for NaN: no zero torque at any thrust
+            raise ConfigError(
+                "vehicle.rotors",
+                f"the rotors cannot hover without torque: m g = {vehicle.hover_thrust:.6g} N must lie "
+                f"strictly inside the thrusts at which they make zero torque, {t_lo:.6g}..{t_hi:.6g} N")
     return vehicle
+
+
+#: Most rotors ``vehicle.rotors`` may list (the polytope has up to C(n, 3) = 56 face pairs).
+MAX_ROTORS = 8  # bankc.runtime.checks.CAPS["rotors"]
+
+
+def _rotor_layout(v: dict, k_thrust: float):
+    """``vehicle.layout`` (a preset, default "plus") or ``vehicle.rotors`` (explicit, not
+    both): (layout, positions (n, 2) m or None, km (n,) m or None, arm length m, kQ)."""
+    rotors = v.get("rotors")
+    if rotors is None:
+        layout = v.get("layout", "plus")
+        checks.enum("vehicle.layout", layout, tuple(LAYOUTS))
+        for key in ("arm_length", "k_torque"):
+            if key not in v:
+                raise ConfigError(f"vehicle.{key}", f"required key is missing (layout {layout!r})")
+        arm = checks.positive("vehicle.arm_length", v["arm_length"])
+        kQ = checks.positive("vehicle.k_torque", v["k_torque"])
+        geometry = layout_geometry(layout, arm, k_thrust, kQ)
+        positions, km = geometry if geometry is not None else (None, None)
+        return layout, positions, km, arm, kQ
+    for key in ("layout", "arm_length", "k_torque"):
+        if key in v:
+            raise ConfigError(f"vehicle.{key}", "give either vehicle.rotors (positions and moment ratios "
+                              "of every rotor) or vehicle.layout with arm_length and k_torque, not both")
+    if not 4 <= len(rotors) <= MAX_ROTORS:
+        raise ConfigError("vehicle.rotors", f"must list 4..{MAX_ROTORS} rotors, got {len(rotors)}")
+    positions = np.array([[checks.finite(f"vehicle.rotors[{i}].px", r["px"]),
+                           checks.finite(f"vehicle.rotors[{i}].py", r["py"])] for i, r in enumerate(rotors)])
+    km = np.array([checks.finite(f"vehicle.rotors[{i}].km", r["km"]) for i, r in enumerate(rotors)])
+    for i, (p, k) in enumerate(zip(positions, km)):
+        if not 0.0 < math.hypot(*p) <= 10.0:
+            raise ConfigError(f"vehicle.rotors[{i}].px", f"the rotor must lie 0 < hypot(px, py) <= 10 m from the "
+                              f"centre of mass, got {math.hypot(*p):g} m")
+        if not abs(k) <= 1.0:
+            raise ConfigError(f"vehicle.rotors[{i}].km", f"must lie in [-1, 1] m, got {k!r}")
+    M = np.vstack([np.ones(len(km)), -positions[:, 1], positions[:, 0], km])
+    rank = int(np.linalg.matrix_rank(M / np.maximum(np.abs(M).max(axis=1, keepdims=True), 1e-300), tol=1e-9))
+    if rank < 4:
+        raise ConfigError("vehicle.rotors", f"the rotors cannot make every thrust and torque: the mixer "
+                          f"[1, -py, px, km] of the rotors has rank {rank}, not 4")
+    arm = float(np.hypot(positions[:, 0], positions[:, 1]).max())
+    kQ = float(k_thrust * np.abs(km).max())
+    if not kQ > 0:
+        raise ConfigError("vehicle.rotors", "some rotor's km must be non-zero")
+    return "rotors", positions, km, arm, kQ
 
 
 def _envelope(e: dict) -> EnvelopeConfig:

@@ -27,6 +27,12 @@ def config_tables(cfg) -> dict:
         "rotor_speed_min": v.rotor_speed_min,
         "rotor_speed_max": v.rotor_speed_max,
     }
+    if v.layout == "rotors":  # explicit rotors replace the arm length and kQ
+        del vehicle["arm_length"], vehicle["k_torque"]
+        vehicle["rotors"] = [{"px": float(p[0]), "py": float(p[1]), "km": float(k)}
+                             for p, k in zip(v.rotor_positions, v.rotor_moment_ratios)]
+    elif v.layout != "plus":  # only when set: the canonical text of "+" configs is unchanged
+        vehicle["layout"] = v.layout
     if v.torque_bounds is not None:
         vehicle["torque_bounds"] = [float(t) for t in v.torque_bounds]
     vehicle["torque_limits"] = v.torque_limits_kind
@@ -93,6 +99,8 @@ def _toml_value(v) -> str:
         return json.dumps(v)
     if isinstance(v, list):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):  # an inline table (one rotor of vehicle.rotors)
+        return "{" + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + "}"
     raise TypeError(f"cannot write {type(v).__name__} to TOML")
 
 

@@ -15,7 +15,7 @@ import numpy as np
 from bankc.compile import config_checks as checks
 from bankc.compile import config_toml
 from bankc.compile.reduce import METHODS
-from bankc.quadrotor import GRAVITY, Rotors
+from bankc.quadrotor import GRAVITY, Multirotor, Rotors
 
 __all__ = [
     "REDUCTION_METHODS",
@@ -54,6 +54,13 @@ class VehicleConfig:
         of torques the rotors make at the commanded thrust). "mixer": a box that never
         cuts the rows; "box": the smaller one-axis-at-a-time box. Always "box" with
         explicit ``torque_bounds``.
+    layout : str
+        ``vehicle.layout``: a preset of :data:`bankc.quadrotor.LAYOUTS` ("plus", eq. 3, by
+        default), or "rotors" for the explicit ``vehicle.rotors``.
+    rotor_positions : ndarray, shape (n, 2), or None
+        [px, py] of each rotor in m (body x forward, y right); None for "plus".
+    rotor_moment_ratios : ndarray, shape (n,), or None
+        km of each rotor in m (yaw torque per thrust, > 0 counter-clockwise); None for "plus".
     """
 
     mass: float
@@ -65,12 +72,15 @@ class VehicleConfig:
     rotor_speed_max: float = 700.0
     torque_bounds: np.ndarray | None = None
     torque_limits_kind: str = "mixer"
+    layout: str = "plus"
+    rotor_positions: np.ndarray | None = None
+    rotor_moment_ratios: np.ndarray | None = None
 
     @property
-    def rotors(self) -> Rotors:
-        """The rotors of eq. 3 and their speed limits (:mod:`bankc.quadrotor`)."""
-        return Rotors(self.arm_length, self.k_thrust, self.k_torque, self.rotor_speed_min,
-                      self.rotor_speed_max)
+    def rotors(self) -> Rotors | Multirotor:
+        """The rotors and their speed limits (:mod:`bankc.quadrotor`): eq. 3's "+"
+        :class:`~bankc.quadrotor.Rotors`, or the layout's :class:`~bankc.quadrotor.Multirotor`."""
+        return Rotors.of(self)
 
     @property
     def hover_thrust(self) -> float:
@@ -79,7 +89,7 @@ class VehicleConfig:
 
     @property
     def hover_rotor_speed_sq(self) -> float:
-        """Omega_h^2 in rad^2/s^2: each rotor carrying m g / 4."""
+        """Omega_h^2 in rad^2/s^2: each of the n rotors carrying m g / n."""
         return self.rotors.level(self.hover_thrust)
 
     def torque_limits(self) -> np.ndarray:
@@ -115,9 +125,9 @@ class VehicleConfig:
 
         Returns
         -------
-        G : ndarray, shape (4, 3)
-            Unit rows.
-        lo, hi : ndarray, shape (4,)
+        G : ndarray, shape (ni, 3)
+            Unit rows (4 for eq. 3; the facets of the layout's polytope otherwise).
+        lo, hi : ndarray, shape (ni,)
             N*m.
         """
         rotors = self.rotors

@@ -172,6 +172,8 @@ def bank_values(*, config, envelope, models, gaps, reduction, controllers, prove
     }
     if controllers.move_blocks is None:  # optional (1.3): absent means every move free
         del vals["/controllers/move_blocks"]
+    if config.vehicle.rotor_positions is None:  # optional: absent means the "+" rotors of eq. 3
+        del vals["/vehicle/rotor_positions"], vals["/vehicle/rotor_moment_ratios"]
     if reduction.n_scenarios > 1:
         vals["/envelope/scenarios"] = config.uncertainty.scenarios()
         vals["/reduction/representative_models"] = reduction.representatives

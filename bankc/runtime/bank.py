@@ -38,7 +38,7 @@ _SCALARS = {"horizon": int, "lam": float, "sample_time": float, "hysteresis": fl
             "rotor_speed_min": float, "rotor_speed_max": float}
 #: Values of optional items when a file has none (formats 1.0 / 1.1, or no scenarios).
 _DEFAULTS = {"input_limits": "fixed", "scenarios": None, "representative_models": None,
-             "move_blocks": None}
+             "move_blocks": None, "rotor_positions": None, "rotor_moment_ratios": None}
 
 
 def _ro(a, dtype) -> np.ndarray:
@@ -112,6 +112,8 @@ class Bank(_LayoutFields):
     health_own_time_constant : ndarray, shape (Mr,)
     mass, inertia, arm_length, k_thrust, k_torque, rotor_speed_min, rotor_speed_max
         The vehicle (``/vehicle``): kg, kg*m^2 (3, 3), m, N*s^2/rad^2, N*m*s^2/rad^2, rad/s.
+    rotor_positions, rotor_moment_ratios : ndarray, shapes (n, 2), (n,), or None
+        The rotors of any layout (m, m); None: the "+" rotors of eq. 3.
     lam : float
         Soft-switching lambda in [0, 1].
     mode : str
@@ -190,7 +192,8 @@ class Bank(_LayoutFields):
 
     @property
     def rotors(self) -> Rotors:
-        """The vehicle's rotors (:class:`bankc.quadrotor.Rotors`)."""
+        """The vehicle's rotors (:class:`bankc.quadrotor.Rotors`, or
+        :class:`bankc.quadrotor.Multirotor` for another layout)."""
         return Rotors.of(self)
 
     @property

@@ -40,7 +40,8 @@ CAPS = {
     "list_points": 4_096,        # M of a list envelope (searched per step)
     "controllers": 4_096,        # Mr
     "models": 250_000,           # K = M S
-    "input_rows": 16,            # ni, rows on each input
+    "rotors": 8,                 # rotors of /vehicle
+    "input_rows": 64,            # ni, rows on each input (8 rotors: at most C(8, 3) = 56)
     "qp_doubles": 2**24,         # Mr (3N)^2: the Hessians the runtime keeps (128 MiB)
 }
 
@@ -95,6 +96,12 @@ def _sizes(b) -> dict:
     NB = N if blocks is None else int(blocks.size)
     dims = {"M": M, "Mr": Mr, "N": N, "NB": NB, "S": S, "K": M * S, "ni": one_d["input_rows"],
             "nc": one_d["state_rows"], "n_roll": one_d["roll_values"], "n_pitch": one_d["pitch_values"]}
+    if (b.rotor_positions is None) != (b.rotor_moment_ratios is None):
+        b.bad("rotor_positions", "rotor_positions and rotor_moment_ratios come together")
+    if b.rotor_moment_ratios is not None:
+        dims["n_rotors"] = b.rotor_moment_ratios.shape[0] if b.rotor_moment_ratios.ndim == 1 else -1
+        if not 4 <= dims["n_rotors"] <= CAPS["rotors"]:
+            b.bad("rotor_moment_ratios", f"expected 4..{CAPS['rotors']} rotors, got shape {b.rotor_moment_ratios.shape}")
     over = beyond_caps(dims, b.envelope_kind)
     if over is not None:
         b.bad(over[0], f"size {over[1]} exceeds the cap {over[2]} (bankc.runtime.checks.CAPS)")
@@ -361,16 +368,16 @@ def _inputs(b) -> None:
     t_lo, t_hi = rotors.thrust_range
     if not t_lo < b.hover_thrust < t_hi:
         b.bad("mass", f"the rotors cannot hover: m g = {b.hover_thrust:.6g} N outside ({t_lo:.6g}, {t_hi:.6g}) N")
-    lo, hi = rotors.row_bound_values(b.hover_thrust)
-    tol = 1e-9 * max(1.0, abs(lo), abs(hi))
+    lo, hi = rotors.row_bounds(b.hover_thrust)
+    tol = 1e-9 * max(1.0, float(np.abs(lo).max()), float(np.abs(hi).max()))
     if b.input_limits == "rotor":
-        if G.shape != (4, 3) or not np.allclose(G, rotors.rows(), rtol=0, atol=1e-9):
-            b.bad("input_rows", "with input_limits 'rotor' the input rows must be the 4 rotor rows "
-                  "of eq. 3 of /vehicle")
+        if G.shape != rotors.rows().shape or not np.allclose(G, rotors.rows(), rtol=0, atol=1e-9):
+            b.bad("input_rows", f"with input_limits 'rotor' the input rows must be the {len(rotors.rows())} "
+                  "rotor rows of /vehicle")
         if not (np.all(b.input_min >= lo - tol) and np.all(b.input_max <= hi + tol)):
             b.bad("input_max" if not np.all(b.input_max <= hi + tol) else "input_min",
                   f"the input rows promise more than the rotors deliver at hover: bounds "
-                  f"{b.input_min.tolist()}..{b.input_max.tolist()} N*m outside {lo:.9g}..{hi:.9g}")
+                  f"{b.input_min.tolist()}..{b.input_max.tolist()} N*m outside {lo.tolist()}..{hi.tolist()}")
         return
     # fixed bounds (1.0/1.1): every vertex of box and rows must be realizable at hover
     g = rotors.rows()
