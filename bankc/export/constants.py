@@ -120,10 +120,12 @@ def _rotor_constants(bank: Bank, ctl, out: Constants) -> None:
     out.arrays["bkc_in_lo"] = ("real", np.asarray(bank.input_min, float) if ni else np.zeros(1))
     out.arrays["bkc_in_hi"] = ("real", np.asarray(bank.input_max, float) if ni else np.zeros(1))
     out.arrays["bkc_rotor_rows"] = ("real", np.array(st.rotor_rows))  # the guard at a thrust, "fixed" banks
-    lpt, w_min, w_max, inv = st.thrust_rule
-    s = out.scalars
-    for name, v in (("W_MIN", w_min), ("W_MAX", w_max), ("LEVEL_PER_THRUST", lpt), ("INV_ROW_NORM", inv)):
-        s[f"BKC_{name}"] = f"BKC_R({real_literal(v)})"
+    # the thrust rule of every rotor row, (a_lo - T s) k and (a_hi - T s) k: the runtime's own numbers
+    rule = np.array(st.thrust_rule, dtype=float)
+    if st.thrust_aware and rule.shape[0] != ni:
+        raise ValueError(f"a thrust-aware bank's {ni} input rows are not its {rule.shape[0]} rotor rows")
+    for j, name in enumerate(("a_lo", "a_hi", "slope", "scale")):
+        out.arrays[f"bkc_rotor_{name}"] = ("real", np.ascontiguousarray(rule[:, j]))
     out.header["THRUST_AWARE"] = "1" if st.thrust_aware else "0"
     out.header["THRUST_MIN"] = real_literal(st.thrust_range[0])
     out.header["THRUST_MAX"] = real_literal(st.thrust_range[1])
@@ -181,7 +183,8 @@ def bank_constants(bank: Bank, *, settings: dict | None = None) -> Constants:
     """
     Mr, nb = bank.n_controllers, bank.n_blocks
     ni, nc = bank.input_rows.shape[0], bank.state_rows.size
-    out = Constants(sizes=dict(N=bank.horizon, NB=nb, MR=Mr, M=bank.n_points, NI=ni, NC=nc))
+    out = Constants(sizes=dict(N=bank.horizon, NB=nb, MR=Mr, M=bank.n_points, NI=ni, NC=nc,
+                               NR=bank.rotors.rows().shape[0]))
     out.arrays["bkc_u_min"] = ("real", np.asarray(bank.u_min, float))
     out.arrays["bkc_u_max"] = ("real", np.asarray(bank.u_max, float))
     ctl = _runtime(bank)

@@ -34,7 +34,8 @@ solved QP (rows violated at most by the solver's tolerance) changes u by that to
 * thrust (N): the torques the rotors can make depend on the collective thrust they
   carry. With a bank whose ``input_limits`` is ``"rotor"`` (format 1.2) the input rows'
   bounds of every stage, and the guard's, are those of the rotor polytope at the given
-  thrust (:meth:`bankc.quadrotor.Rotors.row_bounds`); only the QP's bounds change, so no
+  thrust (:meth:`bankc.quadrotor.Rotors.row_bounds`, any layout's rows with
+  :class:`bankc.quadrotor.Multirotor`); only the QP's bounds change, so no
   solver refactorizes. Any other bank (``"fixed"``, formats 1.0/1.1) solves with its stored
   rows, and the final guard then scales the torque toward 0 into the rotor polytope of
   ``/vehicle`` at the given thrust as well, so no bank returns a torque the rotors cannot
@@ -305,22 +306,20 @@ class MMPC:
                 T = thrust
             else:
                 T, thrust_bad = self._thrust(thrust)
-            if T != ss.thrust:  # Rotors.row_bound_values, inlined
-                lpt, w_min, w_max, inv = st.thrust_rule
-                level = T * lpt
-                lo, hi = (w_min - level) * inv, (w_max - level) * inv
+            if T != ss.thrust:  # Rotors.bound_rule at T, inlined: (a - T s) k on every rotor row
+                bounds = [((a_lo - T * slope) * k_row, (a_hi - T * slope) * k_row)
+                          for a_lo, a_hi, slope, k_row in st.thrust_rule]
                 if st.thrust_aware:  # the QP's input rows are the rotor rows: their bounds at T
                     in_lo, in_hi = self._in_bounds
-                    in_hi.fill(hi)
-                    in_lo.fill(lo)
+                    ni = len(bounds)
+                    in_lo.reshape(-1, ni)[:] = [b[0] for b in bounds]  # every block alike
+                    in_hi.reshape(-1, ni)[:] = [b[1] for b in bounds]
+                    ss.guard_at_thrust = tuple((*g, lo, hi) for g, (lo, hi) in zip(st.in_rows, bounds))
                 else:  # the guard: the stored rows and the rotor polytope at T
-                    ss.guard_at_thrust = st.guard_stored + tuple((*g, lo, hi) for g in st.rotor_rows)
-                ss.thrust, ss.guard_rows = T, (lo, hi)
-            if st.thrust_aware:
-                guard = None  # the rotor rows at T: one (lo, hi) for all rows
-                rlo, rhi = ss.guard_rows
-            else:
-                guard = ss.guard_at_thrust
+                    ss.guard_at_thrust = st.guard_stored + tuple(
+                        (*g, lo, hi) for g, (lo, hi) in zip(st.rotor_rows, bounds))
+                ss.thrust = T
+            guard = ss.guard_at_thrust
 
         if switching and st.first_moves:  # blended first moves (softswitch.FirstMoveSwitch)
             V, status, name, iters = self._solve(self.workspaces[c], rl)
@@ -359,30 +358,18 @@ class MMPC:
         u0 = u0 if lo0 <= u0 <= hi0 else (lo0 if u0 < lo0 else hi0)
         u1 = u1 if lo1 <= u1 <= hi1 else (lo1 if u1 < lo1 else hi1)
         u2 = u2 if lo2 <= u2 <= hi2 else (lo2 if u2 < lo2 else hi2)
-        if guard is None or guard:  # guard (): a box-only bank without a thrust
+        if guard:  # (): a box-only bank without a thrust
             s = 1.0
-            if guard is None:  # one (rlo, rhi) for every row
-                for g0, g1, g2 in st.in_rows:
-                    v = g0 * u0 + g1 * u1 + g2 * u2
-                    if v > rhi:  # then v > 0, as rhi >= 0
-                        t = rhi / v
-                        if t < s:
-                            s = t
-                    elif v < rlo:  # then v < 0
-                        t = rlo / v
-                        if t < s:
-                            s = t
-            else:
-                for g0, g1, g2, rlo, rhi in guard:  # the same, bounds per row
-                    v = g0 * u0 + g1 * u1 + g2 * u2
-                    if v > rhi:
-                        t = rhi / v
-                        if t < s:
-                            s = t
-                    elif v < rlo:
-                        t = rlo / v
-                        if t < s:
-                            s = t
+            for g0, g1, g2, rlo, rhi in guard:
+                v = g0 * u0 + g1 * u1 + g2 * u2
+                if v > rhi:  # then v > 0, as rhi >= 0
+                    t = rhi / v
+                    if t < s:
+                        s = t
+                elif v < rlo:  # then v < 0
+                    t = rlo / v
+                    if t < s:
+                        s = t
             if s < 1.0:
                 u0 *= s
                 u1 *= s

@@ -72,17 +72,18 @@ class Settings:
         The torque of an invalid input: 0 clipped into the box, scaled into the rows.
     thrust_aware : bool
         The rows' bounds follow the commanded thrust (``Bank.input_limits == "rotor"``).
-    rotor_rows : tuple of 4 (g0, g1, g2)
-        The unit rotor rows of eq. 3 of ``/vehicle`` (:meth:`bankc.quadrotor.Rotors.rows`):
+    rotor_rows : tuple of (g0, g1, g2), one per rotor row
+        The unit rotor rows of ``/vehicle`` (:meth:`bankc.quadrotor.Rotors.rows`, 4 for eq. 3):
         with a thrust given, the final guard holds them at that thrust whatever
         ``input_limits`` says (a "fixed" bank's stored rows are only the hover polytope).
     thrust_range : (float, float)
         What the rotors can produce, N.
     hover_thrust : float
         m g in N.
-    thrust_rule : (float, float, float, float)
-        (1 / (4 kT), Omega_min^2, Omega_max^2, 1 / n): the rows' bounds at thrust T are
-        (w - T / (4 kT)) / n for w = Omega_min^2, Omega_max^2.
+    thrust_rule : tuple of (float, float, float, float), one per rotor row
+        (a_lo, a_hi, s, k) of :meth:`bankc.quadrotor.Rotors.bound_rule`: the row's bounds at
+        thrust T are (a_lo - T s) k and (a_hi - T s) k (eq. 3's "+": a = Omega_min^2,
+        Omega_max^2, s = 1 / (4 kT), k = 1 / n on every row).
     state_rows, state_comp : ndarray of int, shape (nc,)
         Bounded rows of X and the state each bounds (rows % 6).
     state_min, state_max : ndarray, shape (nc,)
@@ -156,8 +157,7 @@ class Settings:
             u_safe=u_safe, thrust_aware=bank.input_limits == "rotor",
             rotor_rows=tuple((float(g[0]), float(g[1]), float(g[2])) for g in rotors.rows()),
             thrust_range=rotors.thrust_range, hover_thrust=bank.hover_thrust,
-            thrust_rule=(1.0 / (4.0 * rotors.k_thrust), rotors.speed_sq_bounds[0], rotors.speed_sq_bounds[1],
-                         1.0 / rotors.row_norm),
+            thrust_rule=tuple(zip(*(a.tolist() for a in rotors.bound_rule()))),
             state_rows=rows, state_comp=rows % NX,
             state_min=np.clip(bank.state_min, -_INF, _INF), state_max=np.clip(bank.state_max, -_INF, _INF),
             blend=many and (mode == "models" or (mode == "weights" and not same)),
@@ -278,13 +278,11 @@ class StepState:
         The QP rows' bounds: the box (fixed), the input rows (at the step's thrust), the
         state rows (per controller and step).
     thrust : float or None
-        The thrust whose rotor-row bounds ``guard_rows`` holds (None: none given), the
+        The thrust whose rotor-row bounds ``guard_at_thrust`` holds (None: none given), the
         input rows' too for a thrust-aware bank.
-    guard_rows : (float, float)
-        Those bounds (every rotor row alike), for the final guard.
     guard_at_thrust : tuple of (g0, g1, g2, lo, hi)
-        A bank that is not thrust-aware, at that thrust: its stored rows and bounds and the
-        rotor rows at ``guard_rows``, all the final guard holds.
+        All the final guard holds at that thrust: the input rows at their bounds there (a
+        thrust-aware bank), or the stored rows and bounds and the rotor rows at that thrust.
     k : int
         Index of the last step (-1 before the first).
     plan : ndarray, shape (3NB,), or None
@@ -298,7 +296,6 @@ class StepState:
     lower: np.ndarray
     upper: np.ndarray
     thrust: float | None = None
-    guard_rows: tuple = (0.0, 0.0)
     guard_at_thrust: tuple = ()
     k: int = -1
     plan: np.ndarray | None = None

@@ -711,20 +711,20 @@ static void bkc_guard(bkc_real u[BKC_NU], const bkc_real *lo, const bkc_real *hi
     }
 }
 
-/* a bank that is not thrust-aware, flown at a thrust: scaled toward 0 into the rotor rows of eq. 3
-   at that thrust as well (controller.py step), lo <= 0 <= hi */
-static void bkc_polytope(bkc_real u[BKC_NU], bkc_real lo, bkc_real hi)
+/* a bank that is not thrust-aware, flown at a thrust: scaled toward 0 into the rotor rows of /vehicle
+   at that thrust as well (controller.py step), lo <= 0 <= hi (NR,) */
+static void bkc_polytope(bkc_real u[BKC_NU], const bkc_real *lo, const bkc_real *hi)
 {
     int i;
     bkc_real s = 1, v, t;
-    for (i = 0; i < 4; i++) {
+    for (i = 0; i < BKC_NR; i++) {
         const bkc_real *g = bkc_rotor_rows[i];
         v = g[0] * u[0] + g[1] * u[1] + g[2] * u[2];
-        if (v > hi) {
-            t = hi / v;
+        if (v > hi[i]) {
+            t = hi[i] / v;
             if (t < s) s = t;
-        } else if (v < lo) {
-            t = lo / v;
+        } else if (v < lo[i]) {
+            t = lo[i] / v;
             if (t < s) s = t;
         }
     }
@@ -789,7 +789,7 @@ static void bkc_first_move(bkc_workspace *ws, int c, int flag, int inside, int t
 static int bkc_thrust_bounds(bkc_workspace *ws, int has_thrust, bkc_real thrust, bkc_real *lo, bkc_real *hi)
 {
     int i, b, bad = 0;
-    bkc_real level, b_lo, b_hi;
+    bkc_real level;
     for (i = 0; i < BKC_NI; i++) {
         lo[i] = bkc_in_lo[i];
         hi[i] = bkc_in_hi[i];
@@ -810,24 +810,25 @@ static int bkc_thrust_bounds(bkc_workspace *ws, int has_thrust, bkc_real thrust,
         thrust = !(thrust - thrust == 0) ? BKC_R(BKC_HOVER_THRUST)
                  : (thrust < BKC_R(BKC_THRUST_MIN) ? BKC_R(BKC_THRUST_MIN) : BKC_R(BKC_THRUST_MAX));
     }
-    if (!(ws->has_thrust && thrust == ws->thrust)) {  /* Rotors.row_bound_values */
-        level = thrust * BKC_LEVEL_PER_THRUST;
-        b_lo = (BKC_W_MIN - level) * BKC_INV_ROW_NORM;
-        b_hi = (BKC_W_MAX - level) * BKC_INV_ROW_NORM;
-        if (BKC_THRUST_AWARE)  /* the QP's input rows are the rotor rows: their bounds at the thrust */
-            for (i = BKC_ROW_IN; i < BKC_ROW_STATE; i++) {
-                ws->upper[i] = b_hi;
-                ws->lower[i] = b_lo;
-            }
+    if (!(ws->has_thrust && thrust == ws->thrust)) {  /* Rotors.bound_rule: (a - T s) k per rotor row */
+        for (i = 0; i < BKC_NR; i++) {
+            level = thrust * bkc_rotor_slope[i];
+            ws->guard_lo[i] = (bkc_rotor_a_lo[i] - level) * bkc_rotor_scale[i];
+            ws->guard_hi[i] = (bkc_rotor_a_hi[i] - level) * bkc_rotor_scale[i];
+        }
+        if (BKC_THRUST_AWARE)  /* the QP's input rows are the rotor rows (NI = NR): their bounds at the thrust */
+            for (b = 0; b < BKC_NB; b++)
+                for (i = 0; i < BKC_NI; i++) {
+                    ws->upper[BKC_ROW_IN + b * BKC_NI + i] = ws->guard_hi[i];
+                    ws->lower[BKC_ROW_IN + b * BKC_NI + i] = ws->guard_lo[i];
+                }
         ws->thrust = thrust;
         ws->has_thrust = 1;
-        ws->guard_lo = b_lo;
-        ws->guard_hi = b_hi;
     }
     if (!BKC_THRUST_AWARE) return bad;  /* the stored rows; bkc_polytope adds the rotors' at the thrust */
     for (i = 0; i < BKC_NI; i++) {
-        lo[i] = ws->guard_lo;
-        hi[i] = ws->guard_hi;
+        lo[i] = ws->guard_lo[i];
+        hi[i] = ws->guard_hi[i];
     }
     return bad;
 }

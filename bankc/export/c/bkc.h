@@ -43,6 +43,7 @@ extern "C" {
 #define BKC_M @M@          /* operating points M */
 #define BKC_NI @NI@           /* rotor-limit rows on each move */
 #define BKC_NC @NC@           /* bounded predicted states */
+#define BKC_NR @NR@           /* rotor rows of /vehicle (faces of the rotor polytope; 4 for eq. 3) */
 #define BKC_NV (BKC_NU * BKC_NB)                      /* QP variables V = [v_0; ...; v_{NB-1}] */
 #define BKC_NM (BKC_NV + BKC_NI * BKC_NB + BKC_NC)    /* QP rows: simple bounds, input rows, state rows */
 #define BKC_NRINV (BKC_NV * (BKC_NV + 1) / 2)         /* packed upper triangle of R^-1 */
@@ -164,8 +165,8 @@ typedef struct {
     int has_plan;
     bkc_real lower[BKC_NM], upper[BKC_NM]; /* (m,) the QP rows' bounds (box, input rows, state rows) */
     bkc_real thrust;                       /* N: the thrust whose rotor-row bounds these are */
-    bkc_real guard_lo, guard_hi;           /* N*m: those bounds (every rotor row alike): the input
-                                              rows' (thrust-aware), else the polytope guard's */
+    bkc_real guard_lo[BKC_NR], guard_hi[BKC_NR]; /* N*m: the rotor rows' bounds at that thrust: the
+                                              input rows' (thrust-aware), else the polytope guard's */
     int has_thrust;                        /* 0: the input rows hold the stored (hover) bounds */
     bkc_switch sw;
     bkc_real V[BKC_NV], V_src[BKC_NV];     /* (3 NB,) the target's and the source's plans */
