@@ -149,7 +149,8 @@ class MPCSettings:
             raise BankcValueError(
                 f"MPCSettings: need u_min < u_max on every axis, got {self.u_min} and {self.u_max}"
             )
-        if self.rotors is not None and (rows.shape != (4, 3) or not np.allclose(rows, self.rotors.rows())):
+        if self.rotors is not None and (rows.shape != self.rotors.rows().shape
+                                        or not np.allclose(rows, self.rotors.rows())):
             raise BankcValueError("MPCSettings: with rotors, input_rows must be rotors.rows()")
 
     def input_bounds(self, thrust: float | None = None) -> tuple[np.ndarray, np.ndarray]:

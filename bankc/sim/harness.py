@@ -9,7 +9,8 @@ One run, at each controller sample t_k = k Ts:
 3. ``tau = controller.step(t_k, x, x_ref, thrust)``, timed with ``time.perf_counter``: the
    controller knows the thrust its torque will be mixed with, so it can keep the torque
    inside the rotor polytope at that thrust;
-4. the mixer (:meth:`bankc.quadrotor.Rotors.allocate`) turns (thrust, tau) into rotor speeds
+4. the mixer (:func:`bankc.sim.mixer.allocate`: :meth:`bankc.quadrotor.Rotors.allocate` for
+   eq. 3's "+", the same priorities for any layout) turns (thrust, tau) into rotor speeds
    inside the rotor limits, exactly for every torque in that polytope (thrust > roll/pitch >
    yaw outside it); the plant integrates Ts with them held (RK4 at 1 kHz).
 
@@ -26,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bankc.errors import BankcValueError
+from bankc.sim.mixer import allocate
 from bankc.sim.plant import PLANT_DT, Plant
 from bankc.sim.scenarios import AttitudeScenario, PositionScenario, get_scenario
 from bankc.sim.vehicle import Vehicle
@@ -71,7 +73,7 @@ class SimLog:
         Torque the mixer realised (ideal rotors: over the whole interval), N*m.
     thrust_cmd, thrust : ndarray, shape (K,)
         Demanded and realised thrust, N.
-    rotor_speeds : ndarray, shape (K, 4)
+    rotor_speeds : ndarray, shape (K, n)
         Commanded |Omega_i|, rad/s.
     position, velocity : ndarray, shape (K, 3)
         m, m/s.
@@ -163,7 +165,7 @@ def simulate(scenario, controller, *, vehicle: Vehicle | None = None, position_c
     observe = getattr(controller, "observe", None)
     lagged = vehicle.motor_time_constant > 0
     rotors = vehicle.rotors
-    rec = _Record(K)
+    rec = _Record(K, rotors.n_rotors)
     thrust, roll_d, pitch_d = vehicle.hover_thrust, 0.0, 0.0
     tau_last = None
     for k in range(K):
@@ -187,7 +189,7 @@ def simulate(scenario, controller, *, vehicle: Vehicle | None = None, position_c
         t0 = time.perf_counter()
         tau_cmd = np.asarray(controller.step(t, x_meas, x_ref, thrust), dtype=float)
         rec.compute[k] = time.perf_counter() - t0
-        w = rotors.allocate(thrust, tau_cmd)
+        w = allocate(rotors, thrust, tau_cmd)
         T_real, tau_real = rotors.wrench(w)
         rec.put(k, x=x, x_meas=x_meas, x_ref=x_ref, tau_cmd=tau_cmd, tau=tau_real, rotor_speeds=np.sqrt(w),
                 position=plant.position, velocity=plant.velocity)
@@ -228,8 +230,8 @@ class _Record:
     SHAPES = (("x", 6), ("x_meas", 6), ("x_ref", 6), ("tau_cmd", 3), ("tau", 3), ("rotor_speeds", 4),
               ("position", 3), ("velocity", 3), ("position_ref", 3))
 
-    def __init__(self, K: int):
-        self.arrays = {k: np.zeros((K, n)) for k, n in self.SHAPES}
+    def __init__(self, K: int, n_rotors: int = 4):
+        self.arrays = {k: np.zeros((K, n_rotors if k == "rotor_speeds" else n)) for k, n in self.SHAPES}
         self.thrust_cmd, self.thrust, self.compute = np.zeros(K), np.zeros(K), np.zeros(K)
         self.infos: list = []
 

@@ -6,13 +6,13 @@ read from the rotation matrix in the paper's yaw-pitch-roll convention (eq. 1):
 R = Rz(yaw) Ry(pitch) Rx(roll), roll = atan2(R32, R33), pitch = -asin(R31),
 yaw = atan2(R21, R11).
 
-State vector, shape (17,)::
+State vector, shape (13 + n,) for n rotors (17 for a quadrotor)::
 
     [0:3]   position xi in the inertial frame, m
     [3:6]   velocity v = xi_dot, m/s
     [6:10]  quaternion q (unit)
     [10:13] body rates omega = [p, q, r], rad/s
-    [13:17] rotor speeds |Omega_i|, rad/s
+    [13:]   rotor speeds |Omega_i|, rad/s
 
 Dynamics::
 
@@ -21,7 +21,8 @@ Dynamics::
     omega_dot = J^-1 (-omega x J omega + tau)                      (eq. 5)
     Omega_dot = (Omega_cmd - Omega) / tau_m   (tau_m > 0; else Omega = Omega_cmd)
 
-with (T, tau) from the rotor speeds through eq. 3 (:meth:`bankc.quadrotor.Rotors.wrench`). The rotor
+with (T, tau) from the rotor speeds through eq. 3 (:meth:`bankc.quadrotor.Rotors.wrench`; the
+mixer of any other layout, :meth:`bankc.quadrotor.Multirotor.wrench`). The rotor
 command is held constant over a call of :meth:`Plant.advance` (zero-order hold). After
 every RK4 step the quaternion is renormalised (a projection back onto the unit sphere,
 which only removes integration error).
@@ -48,9 +49,9 @@ __all__ = [
 ]
 
 PLANT_DT = 1e-3  # s, RK4 step of the plant (1 kHz)
-STATE_SIZE = 17
+STATE_SIZE = 17  # a quadrotor's; 13 + n for n rotors
 
-POS, VEL, QUAT, OMEGA, ROTORS = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, 17)
+POS, VEL, QUAT, OMEGA, ROTORS = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, None)
 
 
 def quat_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
@@ -193,7 +194,7 @@ class Plant:
     dt : float
     t : float
         Simulated time in s.
-    state : ndarray, shape (17,)
+    state : ndarray, shape (13 + n,)
         See the module docstring.
     """
 
@@ -204,8 +205,9 @@ class Plant:
         self.dt = float(dt)
         self._J_inv = np.linalg.inv(vehicle.inertia)
         self._rotors = vehicle.rotors
+        self._n = self._rotors.n_rotors
         self.t = 0.0
-        self.state = np.zeros(STATE_SIZE)
+        self.state = np.zeros(13 + self._n)
         self.reset()
 
     def reset(self, position=(0.0, 0.0, 0.0), velocity=(0.0, 0.0, 0.0),
@@ -222,10 +224,10 @@ class Plant:
             [roll, pitch, yaw] in rad.
         omega : array_like, shape (3,)
             rad/s.
-        rotor_speeds : array_like, shape (4,), optional
+        rotor_speeds : array_like, shape (n,), optional
             rad/s; default: every rotor at the hover speed.
         """
-        s = np.zeros(STATE_SIZE)
+        s = np.zeros(13 + self._n)
         s[POS] = _vec(position, 3, "position")
         s[VEL] = _vec(velocity, 3, "velocity")
         s[QUAT] = quat_from_euler(*_vec(euler, 3, "euler"))
@@ -233,7 +235,7 @@ class Plant:
         if rotor_speeds is None:
             s[ROTORS] = math.sqrt(self.vehicle.hover_rotor_speed_sq)
         else:
-            s[ROTORS] = _vec(rotor_speeds, 4, "rotor_speeds")
+            s[ROTORS] = _vec(rotor_speeds, self._n, "rotor_speeds")
         self.state = s
         self.t = 0.0
 
@@ -275,7 +277,7 @@ class Plant:
 
     @property
     def rotor_speeds(self) -> np.ndarray:
-        """|Omega_i|, shape (4,), rad/s."""
+        """|Omega_i|, shape (n,), rad/s."""
         return self.state[ROTORS].copy()
 
     def wrench(self) -> tuple[float, np.ndarray]:
@@ -288,7 +290,7 @@ class Plant:
 
         Parameters
         ----------
-        rotor_speed_sq_cmd : ndarray, shape (4,)
+        rotor_speed_sq_cmd : ndarray, shape (n,)
             Commanded Omega_i^2 in rad^2/s^2 (already inside the rotor limits; see
             :meth:`bankc.quadrotor.Rotors.allocate`).
         duration : float
@@ -300,7 +302,7 @@ class Plant:
                 f"Plant.advance: duration {duration!r} s is not a whole number of plant steps "
                 f"of {self.dt!r} s"
             )
-        cmd = np.sqrt(np.maximum(_vec(rotor_speed_sq_cmd, 4, "rotor_speed_sq_cmd"), 0.0))
+        cmd = np.sqrt(np.maximum(_vec(rotor_speed_sq_cmd, self._n, "rotor_speed_sq_cmd"), 0.0))
         tau_m = self.vehicle.motor_time_constant
         if tau_m == 0.0:
             self.state[ROTORS] = cmd
@@ -314,10 +316,10 @@ class Plant:
 
     def _held_derivative(self):
         thrust, torque = self._rotors.wrench(self.state[ROTORS] ** 2)
-        vehicle, J_inv = self.vehicle, self._J_inv
+        vehicle, J_inv, size = self.vehicle, self._J_inv, self.state.size
 
         def f(s):
-            out = np.zeros(STATE_SIZE)
+            out = np.zeros(size)
             out[:13] = rigid_body_derivative(s[:13], thrust, torque, vehicle, J_inv)
             return out
 
@@ -329,7 +331,7 @@ class Plant:
 
         def f(s):
             thrust, torque = rotors.wrench(s[ROTORS] ** 2)
-            out = np.empty(STATE_SIZE)
+            out = np.empty(s.size)
             out[:13] = rigid_body_derivative(s[:13], thrust, torque, vehicle, J_inv)
             out[ROTORS] = (cmd - s[ROTORS]) / tau_m
             return out

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from bankc.errors import BankcValueError, ShapeError
-from bankc.quadrotor import GRAVITY, Rotors
+from bankc.quadrotor import GRAVITY, Multirotor, Rotors
 
 __all__ = ["GRAVITY", "REALISTIC_YAW_ARM", "Vehicle"]
 
@@ -62,6 +62,9 @@ class Vehicle:
         First-order rotor speed lag in s; 0 means the rotors follow the command at once.
     gravity : float
         g in m/s^2; 0 gives a free rigid body (tests of the conservation laws).
+    rotor_positions, rotor_moment_ratios : ndarray, shapes (n, 2), (n,), or None
+        Any other rotor layout (:class:`bankc.quadrotor.Multirotor`: [px, py] in m, km in
+        m); None: the "+" rotors of eq. 3.
     """
 
     mass: float = 0.65
@@ -73,6 +76,8 @@ class Vehicle:
     rotor_speed_max: float = 700.0
     motor_time_constant: float = 0.0
     gravity: float = GRAVITY
+    rotor_positions: np.ndarray | None = None
+    rotor_moment_ratios: np.ndarray | None = None
 
     def __post_init__(self):
         J = np.array(self.inertia, dtype=float)
@@ -84,6 +89,17 @@ class Vehicle:
             raise BankcValueError("Vehicle.inertia must be symmetric positive definite")
         J.setflags(write=False)
         object.__setattr__(self, "inertia", J)
+        if (self.rotor_positions is None) != (self.rotor_moment_ratios is None):
+            raise BankcValueError("Vehicle: rotor_positions and rotor_moment_ratios come together")
+        if self.rotor_positions is not None:
+            pos = np.array(self.rotor_positions, dtype=float)
+            km = np.array(self.rotor_moment_ratios, dtype=float)
+            if pos.ndim != 2 or pos.shape[1] != 2 or pos.shape[0] < 4 or km.shape != (pos.shape[0],):
+                raise ShapeError(f"Vehicle: expected rotor_positions (n >= 4, 2) and rotor_moment_ratios "
+                                 f"(n,), got {pos.shape} and {km.shape}")
+            for name, a in (("rotor_positions", pos), ("rotor_moment_ratios", km)):
+                a.setflags(write=False)
+                object.__setattr__(self, name, a)
         for name in ("mass", "arm_length", "k_thrust", "k_torque", "rotor_speed_max"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
@@ -125,7 +141,8 @@ class Vehicle:
         ----------
         config : object
             Has ``mass``, ``inertia``, ``arm_length``, ``k_thrust``, ``k_torque``,
-            ``rotor_speed_min``, ``rotor_speed_max`` (a ``VehicleConfig``, or the vehicle
+            ``rotor_speed_min``, ``rotor_speed_max`` and optionally ``rotor_positions``,
+            ``rotor_moment_ratios`` (a ``VehicleConfig``, or the vehicle
             group of a bank read by ``bankc.runtime``).
         **changes
             Extra fields, e.g. ``motor_time_constant``.
@@ -133,6 +150,8 @@ class Vehicle:
         names = ("mass", "inertia", "arm_length", "k_thrust", "k_torque",
                  "rotor_speed_min", "rotor_speed_max")
         values = {n: getattr(config, n) for n in names}
+        for name in ("rotor_positions", "rotor_moment_ratios"):  # absent: the "+" rotors
+            values[name] = getattr(config, name, None)
         values.update(changes)
         return cls(**values)
 
@@ -148,8 +167,8 @@ class Vehicle:
         return replace(self, inertia=np.diag(s) @ self.inertia @ np.diag(s))
 
     @property
-    def rotors(self) -> Rotors:
-        """The rotors of eq. 3 with their speed limits (mixing, polytope, allocation)."""
+    def rotors(self) -> Rotors | Multirotor:
+        """The rotors with their speed limits (mixing, polytope, allocation)."""
         return Rotors.of(self)
 
     @property
@@ -159,7 +178,7 @@ class Vehicle:
 
     @property
     def hover_rotor_speed_sq(self) -> float:
-        """Omega_h^2 in rad^2/s^2: each rotor carrying m g / 4."""
+        """Omega_h^2 in rad^2/s^2: each of the n rotors carrying m g / n."""
         return self.rotors.level(self.hover_thrust)
 
     @property
