@@ -371,3 +371,22 @@ def test_exported_c_step_equals_the_python_runtime(banks, name):
         assert t.max_du_scaled <= eq.TOLERANCE["double"]
         thrust_steps += t.statuses["THRUST_OUT_OF_RANGE"]
     assert thrust_steps > 0  # the thrust rule ran, the clamping included
+
+
+def test_inspect_shows_the_rotors(banks):
+    import json
+
+    from typer.testing import CliRunner
+
+    from bankc.cli import app
+
+    b = banks["hexa"]
+    r = CliRunner().invoke(app, ["inspect", b.file, "--json"])
+    assert r.exit_code == 0, r.output
+    ve = json.loads(r.output)["vehicle"]
+    assert ve["rotor_positions_m"] == b.rotor_positions.tolist()
+    assert ve["rotor_moment_ratios_m"] == b.rotor_moment_ratios.tolist()
+    text = CliRunner().invoke(app, ["inspect", b.file]).output
+    assert "6 rotors" in text
+    plus = CliRunner().invoke(app, ["inspect", str(ROOT / "banks" / "paper.h5"), "--json"])
+    assert "rotor_positions_m" not in json.loads(plus.output)["vehicle"]

@@ -80,7 +80,9 @@ def _bank_lines(s: dict) -> list:
         f"vehicle     mass {ve['mass_kg']:g} kg, inertia {_inertia(ve['inertia_kg_m2'])} kg*m^2, arm "
         f"{ve['arm_length_m']:g} m, kT {ve['k_thrust_N_s2_per_rad2']:g} N*s^2/rad^2, kQ "
         f"{ve['k_torque_N_m_s2_per_rad2']:g} N*m*s^2/rad^2, rotor "
-        f"{ve['rotor_speed_min_rad_s']:g}..{ve['rotor_speed_max_rad_s']:g} rad/s",
+        f"{ve['rotor_speed_min_rad_s']:g}..{ve['rotor_speed_max_rad_s']:g} rad/s"
+        + (f", {len(ve['rotor_positions_m'])} rotors (layout of /vehicle/rotor_positions)"
+           if "rotor_positions_m" in ve else ', "+" rotors of eq. 3'),
         f"envelope    {shape}: roll {env['roll_deg'][0]:.1f}..{env['roll_deg'][1]:.1f} deg, "
         f"pitch {env['pitch_deg'][0]:.1f}..{env['pitch_deg'][1]:.1f} deg{wrap}",
         f"sample time {s['sample_time_s']:g} s ({1.0 / s['sample_time_s']:.4g} Hz), horizon N = {s['horizon']}",

@@ -20,6 +20,15 @@ _VEHICLE = (("mass_kg", "mass"), ("inertia_kg_m2", "inertia"), ("arm_length_m", 
             ("rotor_speed_min_rad_s", "rotor_speed_min"), ("rotor_speed_max_rad_s", "rotor_speed_max"))
 
 
+def _rotors(values) -> dict:
+    """``rotor_positions_m`` (n, 2) and ``rotor_moment_ratios_m`` (n,) of a layout other than
+    eq. 3's "+" (none for "+")."""
+    if "/vehicle/rotor_positions" not in values:
+        return {}
+    return {"rotor_positions_m": np.asarray(values["/vehicle/rotor_positions"], dtype=float).tolist(),
+            "rotor_moment_ratios_m": np.asarray(values["/vehicle/rotor_moment_ratios"], dtype=float).tolist()}
+
+
 def summary(view: BankView) -> dict:
     """What a reviewer reads first (the ``bankc inspect`` table; ``--json`` prints it).
 
@@ -33,7 +42,8 @@ def summary(view: BankView) -> dict:
         JSON-serializable. Keys: ``file``, ``format``, ``format_version``, ``content_digest``,
         ``content_digest_algorithm``, ``signature`` (``state``: unsigned, verified or
         unverified, ``key``: the signing key's fingerprint), ``provenance`` (bankc/numpy/h5py/hdf5 versions,
-        ``created_utc``, ``config_sha256``), ``vehicle`` (SI units in the key names),
+        ``created_utc``, ``config_sha256``), ``vehicle`` (SI units in the key names; the rotors
+        of a layout other than "+"),
         ``envelope`` (kind, ranges and axes in deg, ``roll_periodic``), ``sample_time_s``,
         ``M``, ``M_reduced``, ``metric``, ``solver``, ``threshold``, ``method``,
         ``coverage_radius`` (the largest), ``scenarios`` ([inertia scale, mass scale] each),
@@ -56,7 +66,8 @@ def summary(view: BankView) -> dict:
             ("content_digest", fmt.ATTR_DIGEST), ("content_digest_algorithm", fmt.ATTR_DIGEST_ALGO))},
         "signature": _signature(view),
         "provenance": {k: v.get(f"/provenance@{k}") for k in _PROVENANCE},
-        "vehicle": {key: np.asarray(v[f"/vehicle/{name}"], dtype=float).tolist() for key, name in _VEHICLE},
+        "vehicle": {**{key: np.asarray(v[f"/vehicle/{name}"], dtype=float).tolist() for key, name in _VEHICLE},
+                    **_rotors(v)},
         "envelope": _envelope(view),
         "sample_time_s": float(b.sample_time),
         **_reduction(view),
