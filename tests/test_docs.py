@@ -132,3 +132,19 @@ def test_the_c_export_page_shows_the_mcu_benchmark_s_committed_output():
     assert f"{round(float(m7[2]))} KiB of flash, {round(float(m7[3]))} KiB of RAM" in page
     assert f"{round(float(m4[2]))} KiB of\n  flash, {round(float(m4[3]))} KiB of RAM" in page
     assert "all targets met" in " ".join(m7) and "all targets met" in " ".join(m4)
+
+
+def test_the_readme_quotes_the_mcu_benchmark_s_numbers():
+    """The README's flight-computer bullet: its instruction counts stand in
+    benchmarks/results/bench_mcu.txt and its KiB are that file's, rounded."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    bullet = next(b for b in readme.split("\n* ") if b.startswith("on a flight computer"))
+    out = (ROOT / "benchmarks" / "results" / "bench_mcu.txt").read_text(encoding="utf-8")
+    counts = re.findall(r"\d{1,3}(?:,\d{3})+", bullet)
+    assert len(counts) >= 2 and all(c in out for c in counts), counts
+    rows = {tuple(ln.split()[:2]): ln.split() for ln in out.splitlines() if ln.startswith("flight")}
+    m7, m4 = rows[("flight", "m7")], rows[("flight-m4", "m4")]
+    kib = [int(k) for k in re.findall(r"(\d+) KiB", bullet)]  # M7 flash, RAM; M4F flash, RAM
+    assert len(kib) == 4, kib
+    assert kib[:2] == [round(float(m7[2])), round(float(m7[3]))], (kib, m7[2:4])
+    assert kib[-2:] == [round(float(m4[2])), round(float(m4[3]))], (kib, m4[2:4])
