@@ -75,14 +75,20 @@ def test_values_round_trip_exactly():
     assert _same(tomllib.loads(dump_toml(data)), data)
 
 
-@pytest.mark.parametrize("value", [None, (1, 2), {1, 2}, 1j, b"bytes", [{"a": 1}], [None], object()],
-                         ids=["None", "tuple", "set", "complex", "bytes", "list of tables", "list of None",
-                              "object"])
+@pytest.mark.parametrize("value", [None, (1, 2), {1, 2}, 1j, b"bytes", [{"a": None}], [None], object()],
+                         ids=["None", "tuple", "set", "complex", "bytes", "inline table of None",
+                              "list of None", "object"])
 def test_an_unsupported_type_is_a_type_error(value):
     with pytest.raises(TypeError):
         dump_toml({"t": {"k": value}})
     with pytest.raises(TypeError):
         dump_toml({"t": {1: "non-string key"}})
+
+
+def test_a_list_of_inline_tables_round_trips():
+    """vehicle.rotors: a list of tables, written as inline tables and read back alike."""
+    cfg = {"vehicle": {"rotors": [{"px": 0.2, "py": -0.1, "km": 0.016}, {"px": -0.2, "py": 0.1, "km": -0.016}]}}
+    assert tomllib.loads(dump_toml(cfg)) == cfg
 
 
 def test_numpy_floats_are_written_as_floats():

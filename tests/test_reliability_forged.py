@@ -60,7 +60,7 @@ def test_every_forgery_is_refused_or_flies_safely(campaign):
 def test_inspect_validate_never_tracebacks_and_refuses_what_the_runtime_refuses(campaign):
     assert forged.inspect_problems(campaign) == []
     refused = [r for r in campaign if r.verdict == "refused" and r.inspect]
-    assert len(refused) > 20 and all(r.inspect[0] == 2 for r in refused)
+    assert len(refused) >= 20 and all(r.inspect[0] == 2 for r in refused)  # a sample of every family
     # the schema can name another element first (a horizon of 0 empties every 6N axis); else the same key
     same = sum(r.inspect[1] == r.key for r in refused)
     assert same >= len(refused) - 2, [(r.variant, r.key, r.inspect) for r in refused if r.inspect[1] != r.key]

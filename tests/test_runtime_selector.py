@@ -133,8 +133,9 @@ def test_envelope_flags():
 def test_outside_the_envelope_uses_the_nearest_controller_and_says_so():
     bank = BANKS["periodic"]
     ctl = MMPC(bank)
-    res = ctl.step([0.0, math.radians(85.0), 0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
-    m, _ = brute(bank, 0.0, math.radians(85.0))
+    # 80 deg: past the envelope's 75, short of the 5 deg around 90 that NEAR_SINGULARITY claims
+    res = ctl.step([0.0, math.radians(80.0), 0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    m, _ = brute(bank, 0.0, math.radians(80.0))
     assert res.status is Status.OUTSIDE_ENVELOPE and not res.in_envelope
     assert res.grid_point == m and res.controller == bank.assignment[m]
     assert np.all(np.isfinite(res.u)) and np.all(np.abs(res.u) <= bank.u_max)
