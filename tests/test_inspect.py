@@ -120,8 +120,9 @@ def truth(bank):
 def test_public_api_of_the_review_package():
     assert sorted(rv.__all__) == [
         "BankView", "FIGURE_PIXELS", "Figures", "Problem", "SLOW_TIME_CONSTANT", "Validation", "diff",
-        "draw_figures", "heatmap_order", "near_threshold", "nearest_point", "open_bank", "pair",
-        "plot_bank", "review", "schema_path", "summary", "to_json", "validate"]
+        "draw_figures", "draw_margins", "heatmap_order", "margin_warnings", "margins", "near_threshold",
+        "nearest_point", "open_bank", "pair", "plot_bank", "plot_margins", "review", "schema_path", "summary",
+        "to_json", "validate"]
     assert all(hasattr(rv, name) for name in rv.__all__)
 
 

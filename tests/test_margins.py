@@ -6,13 +6,17 @@ input delays."""
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
 import numpy as np
 import pytest
+from typer.testing import CliRunner
 
+from bankc.cli import app
 from bankc.compile.margins import (
+    FLOORS,
     bank_margins,
     disk_to_gain_phase,
     fine_points,
@@ -27,6 +31,9 @@ FLIGHT = ROOT / "banks" / "flight.h5"
 POINT = 40
 #: Relative agreement of a refined minimum with a dense sweep's.
 RTOL = 1e-5
+
+runner = CliRunner()
+
 
 @pytest.fixture(scope="module")
 def flight():
@@ -204,3 +211,47 @@ def test_a_point_on_a_cell_border_is_checked_with_every_controller_the_selector_
         d = np.hypot(ops[:, 0] - m.points[j, 0], ops[:, 1] - m.points[j, 1])
         want = set(int(c) for c in flight.assignment[d <= d.min() + 2 * flight.hysteresis + 1e-12])
         assert set(m.pair_controller[m.pair_point == j].tolist()) == want
+
+
+def test_inspect_margins_json_reports_every_controller_and_the_floor_warnings():
+    res = runner.invoke(app, ["inspect", str(FLIGHT), "--margins", "--refine", "1", "--json"])
+    assert res.exit_code == 0, res.output
+    m = json.loads(res.stdout)["margins"]
+    flight = load_bank(FLIGHT)
+    assert [c["controller"] for c in m["controllers"]] == list(range(flight.n_controllers))
+    assert m["points"] == flight.n_points and m["loops"] >= flight.n_points
+    worst = min(c["delay"]["samples"] for c in m["controllers"])
+    assert m["worst"]["delay"]["samples"] == worst
+    below = worst < FLOORS.delay_samples
+    assert any("delay margin" in w for w in m["warnings"]) == below
+
+
+@pytest.mark.parametrize("path", BANKS, ids=[b.name for b in BANKS])
+def test_inspect_margins_runs_on_every_committed_bank(path, tmp_path):
+    res = runner.invoke(app, ["inspect", str(path), "--margins", "--refine", "1", "--plot", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    assert "worst MIMO" in res.stdout and "worst delay" in res.stdout
+    assert (tmp_path / "margins.png").stat().st_size > 0
+
+
+def test_validate_warns_below_the_delay_floor_and_still_passes():
+    """banks/flight.h5's worst delay margin is under 2 samples (measured above): a warning, exit 0."""
+    res = runner.invoke(app, ["inspect", str(FLIGHT), "--validate"])
+    assert res.exit_code == 0, res.output
+    assert "delay margin" in res.stdout and "below the floor of 2 samples" in res.stdout
+
+
+def test_refine_without_margins_is_refused():
+    res = runner.invoke(app, ["inspect", str(FLIGHT), "--refine", "2"])
+    assert res.exit_code == 2 and "--refine: only with --margins" in res.output
+
+
+def test_floor_warnings_follow_the_floors(flight):
+    from dataclasses import replace
+
+    from bankc.compile.margins import MarginFloors
+
+    m = bank_margins(flight, 1)
+    assert replace(m, floors=MarginFloors(0.0, 0.0, 0.0)).warnings() == []
+    both = replace(m, floors=MarginFloors(math.inf, math.inf, math.inf)).warnings()
+    assert len(both) == 2 and "MIMO disk margin" in both[0] and "delay margin" in both[1]

@@ -14,6 +14,7 @@ from typing import List, Optional, Tuple
 import typer
 
 from bankc.cli._app import app
+from bankc.compile.margins import REFINE
 
 
 def _fail(message: str, code: int = 2):
@@ -174,6 +175,14 @@ def inspect_command(
         help="Gap between the models nearest two operating points (deg), with its peak frequency."),
     near: Optional[int] = typer.Option(None, "--near", metavar="K",
                                        help="The K cross-cluster pairs closest to the threshold."),
+    margins: bool = typer.Option(False, "--margins",
+                                 help="Disk-based gain/phase margins (MIMO and loop at a time) and the delay "
+                                 "margin per channel of the served unconstrained loop, broken at the torque "
+                                 "command, over a grid finer than the build's; worst per controller and "
+                                 "overall; with --plot also margins.png."),
+    refine: Optional[int] = typer.Option(None, "--refine", metavar="F", min=1, show_default=False,
+                                         help=f"With --margins: cut each grid spacing of the build into F "
+                                         f"[default: {REFINE}]."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary (and any section asked for) "
                                  "as one JSON object on stdout."),
     trust: Optional[List[Path]] = typer.Option(None, "--trust", "-t", help="Trusted ed25519 public key "
@@ -185,7 +194,7 @@ def inspect_command(
     Without options, prints the summary (its signature line: unsigned; signed and verified
     by a trusted key; or signed, intact, not verified without --trust; a broken signature
     is refused). Each option prints its own section instead; with --json, one object: the
-    summary plus "validation", "pair", "near", "figures". Exit codes: 0 ok; 1 the gap of
+    summary plus "validation", "pair", "near", "margins", "figures". Exit codes: 0 ok; 1 the gap of
     --pair failed to compute; 2 missing, corrupt or foreign bank, a broken signature or
     none by a --trust key, failed --validate, or bad option.
     """
@@ -193,10 +202,12 @@ def inspect_command(
 
     if near is not None and near < 1:
         _fail(f"--near: K must be >= 1, got {near}")
+    if refine is not None and not margins:
+        _fail("--refine: only with --margins")
     keys = list(trust) if trust else None
     checked = _validated(bank, as_json, keys) if validate else None
     view = checked.view if checked is not None else _opened(bank, keys)
-    out = _sections(view, pair, near, plot)
+    out = _sections(view, pair, near, plot, (REFINE if refine is None else refine) if margins else None)
     if as_json:
         obj = rv.summary(view)
         if checked is not None:
@@ -245,8 +256,8 @@ def _validated(bank: Path, as_json: bool, trust):
     return checked
 
 
-def _sections(view, pair, near, plot) -> dict:
-    """The sections asked for: "pair", "near", "figures" (file paths as text)."""
+def _sections(view, pair, near, plot, refine) -> dict:
+    """The sections asked for: "pair", "near", "margins" (refine not None), "figures" (file paths as text)."""
     from bankc import review as rv
     from bankc.errors import NumericalError
 
@@ -266,6 +277,11 @@ def _sections(view, pair, near, plot) -> dict:
         except OSError as exc:
             _fail(f"--plot: cannot write figures into {plot}: {exc}")
         out["figures"] = {k: str(v) for k, v in figs.files.items()}
+    if refine is not None:
+        m = rv.margins(view, refine)
+        out["margins"] = m.to_dict()
+        if plot is not None:
+            out["figures"]["margins"] = str(rv.plot_margins(view, m, plot))
     return out
 
 
@@ -280,10 +296,42 @@ def _sections_text(bank: Path, view, checked, out: dict, plot) -> None:
         _pair_text(out["pair"])
     if "near" in out:
         _near_text(out["near"], view.threshold)
+    if "margins" in out:
+        _margins_text(out["margins"])
     if "figures" in out:
         typer.echo(f"figures in {plot}:")
         for name, path in out["figures"].items():
             typer.echo(f"  {name:16s} {path}")
+
+
+def _at(x: dict) -> str:
+    return f"roll {x['roll_deg']:6.1f}, pitch {x['pitch_deg']:6.1f} deg, ctl {x['controller']:2d}"
+
+
+def _margins_text(m: dict) -> None:
+    f, w = m["floors"], m["worst"]
+    typer.echo(f"margins of the served unconstrained loop, broken at the torque command: {m['points']} points "
+               f"({m['refine']}x the build grid), {m['loops']} loops; balanced disk margins (skew 0), MIMO by "
+               f"the {m['mimo_bound']}")
+    typer.echo(f"floors      {f['gain_db']:g} dB, {f['phase_deg']:g} deg (MIL-F-9490D), delay "
+               f"{f['delay_samples']:g} samples of Ts = {m['sample_time_s'] * 1e3:g} ms")
+    mi, la, de = w["mimo"], w["loop_at_a_time"], w["delay"]
+    typer.echo(f"worst MIMO  disk {mi['disk']:.4f}  {mi['gain_db']:6.2f} dB  {mi['phase_deg']:5.1f} deg   at {_at(mi)}")
+    typer.echo(f"worst loop  disk {la['disk']:.4f}  {la['gain_db']:6.2f} dB  {la['phase_deg']:5.1f} deg   at "
+               f"{_at(la)}, channel {'xyz'[la['channel']]}")
+    typer.echo(f"worst delay {de['seconds'] * 1e3:.3f} ms = {de['samples']:.3f} samples (crossover "
+               f"{de['crossover_rad_s']:.4g} rad/s, phase margin {de['phase_margin_deg']:.1f} deg)   at {_at(de)}, "
+               f"channel {'xyz'[de['channel']]}")
+    typer.echo("  ctl  points   MIMO disk     dB    deg   loop dB  loop deg   delay ms  samples")
+    for c in m["controllers"]:
+        if not c["loops"]:
+            typer.echo(f"  {c['controller']:3d}       0   (serves no fine point)")
+            continue
+        mi, la, de = c["mimo"], c["loop_at_a_time"], c["delay"]
+        typer.echo(f"  {c['controller']:3d}  {c['loops']:6d}   {mi['disk']:9.4f}  {mi['gain_db']:5.2f}  {mi['phase_deg']:5.1f}"
+                   f"   {la['gain_db']:7.2f}  {la['phase_deg']:8.1f}   {de['seconds'] * 1e3:8.3f}  {de['samples']:7.3f}")
+    for line in m["warnings"]:
+        _warn(line)
 
 
 def _show(x) -> str:

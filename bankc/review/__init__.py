@@ -17,7 +17,10 @@ Every module starts from :mod:`~bankc.review.view`::
       |            near_threshold(view, k) -> list  cross-cluster pairs nearest the threshold (``--near``)
       +-- diff     diff(a, b) -> dict          what changed between two banks (``bankc diff``)
       +-- plots    plot_bank(view, folder) -> Figures  PNG figures (``--plot``);
-                   draw_figures(view) -> dict  the same figures, not saved
+      |            draw_figures(view) -> dict  the same figures, not saved
+      +-- margins  margins(view, refine) -> BankMargins  disk, gain, phase and delay margins of the
+                   served loops over a finer grid (``--margins``; computed by
+                   :mod:`bankc.compile.margins`); plot_margins(view, m, folder) its figure
 
 ``bankc/cli/inspect.py`` parses the options of ``bankc inspect`` and ``bankc diff``,
 calls these and prints.
@@ -33,7 +36,16 @@ Non-finite floats (an infinite time constant, an undefined peak frequency) becom
 
 from bankc.review.checks import SLOW_TIME_CONSTANT, Problem, review
 from bankc.review.diff import diff
-from bankc.review.plots import FIGURE_PIXELS, Figures, draw_figures, heatmap_order, plot_bank
+from bankc.review.margins import margin_warnings, margins
+from bankc.review.plots import (
+    FIGURE_PIXELS,
+    Figures,
+    draw_figures,
+    draw_margins,
+    heatmap_order,
+    plot_bank,
+    plot_margins,
+)
 from bankc.review.queries import near_threshold, nearest_point, pair
 from bankc.review.schema import Validation, schema_path, validate
 from bankc.review.summary import summary
@@ -59,4 +71,8 @@ __all__ = [
     "heatmap_order",
     "plot_bank",
     "draw_figures",
+    "margins",
+    "margin_warnings",
+    "draw_margins",
+    "plot_margins",
 ]

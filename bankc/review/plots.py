@@ -14,7 +14,7 @@ import numpy as np
 
 from bankc.review.view import BankView
 
-__all__ = ["Figures", "FIGURE_PIXELS", "heatmap_order", "plot_bank", "draw_figures"]
+__all__ = ["Figures", "FIGURE_PIXELS", "heatmap_order", "plot_bank", "draw_figures", "draw_margins", "plot_margins"]
 
 #: Width and height in pixels of every figure written by :func:`plot_bank`.
 FIGURE_PIXELS = (1200, 900)
@@ -331,3 +331,66 @@ def draw_figures(view: BankView) -> dict:
     if view.n_scenarios > 1:
         figs["worst_case_gap"] = _plot_worst_case(view)
     return figs
+
+
+def draw_margins(view: BankView, margins):
+    """The margins over roll/pitch (``bankc inspect --margins --plot``), drawn but not saved.
+
+    Four panels over the fine grid of ``margins``: the MIMO disk-based gain (dB) and phase
+    (deg) margins, the worst loop-at-a-time disk gain margin (dB) and the worst
+    loop-at-a-time delay margin (samples of Ts), each the worst over the controllers the
+    runtime may fly at the point; the floor drawn as a white contour, the build's operating
+    points as dots.
+
+    Parameters
+    ----------
+    view : BankView
+    margins : bankc.compile.margins.BankMargins
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from bankc.compile.margins import disk_to_gain_phase
+
+    f = margins.floors
+    lat_gain = disk_to_gain_phase(margins._per_point(margins.loops.channel_disk.min(axis=1)))[0]
+    panels = [("MIMO disk gain margin (dB)", margins.point_gain_db, f.gain_db),
+              ("MIMO disk phase margin (deg)", margins.point_phase_deg, f.phase_deg),
+              ("loop-at-a-time disk gain margin, worst channel (dB)", lat_gain, f.gain_db),
+              ("loop-at-a-time delay margin, worst channel (samples)", margins.point_delay_samples, f.delay_samples)]
+    r, p = (np.rad2deg(a) for a in margins.axes)
+    on_grid = r.size * p.size == margins.points.shape[0]
+    ops = view.operating_points_deg
+    fig = _figure()
+    for k, (label, values, floor) in enumerate(panels):
+        ax = fig.add_axes((0.07 + 0.5 * (k % 2), 0.07 + 0.42 * (1 - k // 2), 0.33, 0.3))
+        v = np.where(np.isfinite(values), values, np.nan)
+        if on_grid:
+            grid = v.reshape(r.size, p.size).T
+            im = ax.pcolormesh(_cell_edges(r), _cell_edges(p), grid, cmap="viridis", shading="flat")
+            if r.size > 1 and p.size > 1 and np.nanmin(grid) < floor < np.nanmax(grid):
+                ax.contour(r, p, grid, levels=[floor], colors="white", linewidths=1.5)
+        else:
+            pts = np.rad2deg(margins.points)
+            im = ax.scatter(pts[:, 0], pts[:, 1], c=v, cmap="viridis", s=30)
+        ax.scatter(ops[:, 0], ops[:, 1], s=4, color="black")
+        ax.set_title(f"{label}\nworst {np.nanmin(v):.3g}, floor {floor:g}", fontsize=8)
+        ax.set_xlabel("roll (deg)", fontsize=8)
+        ax.set_ylabel("pitch (deg)", fontsize=8)
+        ax.tick_params(labelsize=7)
+        cb = fig.colorbar(im, ax=ax, fraction=0.08, pad=0.02)
+        cb.ax.tick_params(labelsize=7)
+    fig.suptitle(f"{Path(view.file).name}\nmargins of the served unconstrained loop, broken at the torque "
+                 f"command\n({margins.refine}x the build grid, {margins.points.shape[0]} points; dots: the "
+                 f"build's operating points)", fontsize=_TITLE_POINTS - 1)
+    return fig
+
+
+def plot_margins(view: BankView, margins, folder) -> Path:
+    """Write :func:`draw_margins` as ``margins.png`` into ``folder`` (created if missing); its path."""
+    out = Path(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "margins.png"
+    draw_margins(view, margins).savefig(path, dpi=_DPI, format="png")
+    return path

@@ -11,6 +11,7 @@ from bankc import format as fmt
 from bankc import format_schema
 from bankc.errors import BankError
 from bankc.review.checks import LAYOUT_RANK, Problem, review
+from bankc.review.margins import margin_warnings
 from bankc.review.view import BankView, open_bank
 from bankc.runtime.read import foreign_format
 
@@ -148,7 +149,9 @@ def validate(path, schema=None, trust=None) -> Validation:
     names the HDF5 path of the first failing element. Then
     :func:`bankc.runtime.read.load_bank` checks the file as the runtime does (hostile
     structure, dimensions consistent across arrays, fletcher32 checksums, content digest,
-    meaning of the runtime data) and :func:`review` checks the review data.
+    meaning of the runtime data) and :func:`review` checks the review data. A valid bank whose
+    served loops' worst margin (:func:`bankc.review.margins.margins`) is below a floor of
+    :data:`bankc.compile.margins.FLOORS` gets a warning.
 
     Parameters
     ----------
@@ -184,6 +187,8 @@ def validate(path, schema=None, trust=None) -> Validation:
     except BankError as exc:
         return Validation(file, label, [Problem(exc.key, exc.message)])
     problems, notes = review(view)
+    if not problems:  # the floors of the served loops' margins (a warning, never a problem)
+        notes += margin_warnings(view)
     return Validation(file, label, problems, notes, view)
 
 
