@@ -255,3 +255,19 @@ def test_floor_warnings_follow_the_floors(flight):
     assert replace(m, floors=MarginFloors(0.0, 0.0, 0.0)).warnings() == []
     both = replace(m, floors=MarginFloors(math.inf, math.inf, math.inf)).warnings()
     assert len(both) == 2 and "MIMO disk margin" in both[0] and "delay margin" in both[1]
+
+
+def test_build_reports_the_margins_of_the_bank_it_wrote(tmp_path):
+    from helpers.configs import default_config, dump_toml, with_overrides
+
+    cfg = tmp_path / "small.toml"
+    cfg.write_text(dump_toml(with_overrides(default_config(), {
+        "envelope.roll_count": 4, "envelope.pitch_count": 3, "gap.solver": "hamiltonian"})))
+    out = tmp_path / "b.h5"
+    res = runner.invoke(app, ["build", str(cfg), "-o", str(out), "--jobs", "1"])
+    assert res.exit_code == 0, res.output
+    line = next(ln for ln in res.output.splitlines() if ln.strip().startswith("margins "))
+    m = bank_margins(load_bank(out))
+    assert m.summary_line() in line
+    for w in m.warnings():
+        assert w in res.output

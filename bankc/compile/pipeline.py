@@ -15,6 +15,7 @@ from bankc.compile.config import BuildConfig, load_config, parse_config
 from bankc.compile.envelope import Envelope, make_envelope
 from bankc.compile.gapmatrix import GapMatrix, compute_gap_matrix
 from bankc.compile.linearize import LinearModels, linearize_scenarios
+from bankc.compile.margins import BankMargins, bank_margins
 from bankc.compile.reduce import METHODS, Reduction, reduce_bank
 from bankc.compile.steptime import StepTime, time_steps
 from bankc.compile.write import bank_values, write_bank
@@ -47,6 +48,9 @@ class BuildResult:
     content_digest : str
     step_time : StepTime or None
         ``MMPC.step`` timed on the compiled bank on this machine (:mod:`bankc.compile.steptime`).
+    margins : BankMargins or None
+        Disk, gain, phase and delay margins of the served loops over a finer grid
+        (:mod:`bankc.compile.margins`).
     """
 
     path: Path | None
@@ -60,12 +64,14 @@ class BuildResult:
     alternatives: dict = field(default_factory=dict)
     content_digest: str = ""
     step_time: StepTime | None = None
+    margins: BankMargins | None = None
 
     @property
     def warnings(self) -> list[str]:
-        """Health warnings: each unstable closed loop, one line for slow (> 1 s) ones, and a
-        runtime step whose median time exceeds the sample time."""
-        out = []
+        """Health warnings: each unstable closed loop, one line for slow (> 1 s) ones, a
+        runtime step whose median time exceeds the sample time, and each margin floor
+        (:data:`bankc.compile.margins.FLOORS`) the served loops fall below."""
+        out = [] if self.margins is None else self.margins.warnings()
         st, Ts = self.step_time, self.config.sample_time
         if st is not None and st.median > Ts:
             out.append(f"one MMPC step takes {st.median * 1e6:.0f} us (median of {st.steps} on this "
@@ -137,6 +143,8 @@ class BuildResult:
             "max_spectral_radius": float(np.nanmax(c.health_spectral_radius)),
             "step_median_s": None if self.step_time is None else self.step_time.median,
             "step_p99_s": None if self.step_time is None else self.step_time.p99,
+            "margins": None if self.margins is None else {"line": self.margins.summary_line(),
+                                                          "worst": self.margins.worst},
             "sample_time_s": self.config.sample_time,
             "seconds": {k: round(v, 4) for k, v in self.seconds.items()},
             "content_digest": self.content_digest,
@@ -310,17 +318,25 @@ def compile_bank(cfg: BuildConfig, *, jobs: int = 1, progress: bool = False, log
         f"{ctrl.input_rows.shape[0]} rotor-limit rows per input")
 
     t = time.perf_counter()
+    values = bank_values(config=cfg, envelope=env, models=models, gaps=gaps, reduction=red, controllers=ctrl,
+                         provenance=provenance())
     try:
-        step = time_steps(bank_values(config=cfg, envelope=env, models=models, gaps=gaps, reduction=red,
-                                      controllers=ctrl, provenance=provenance()))
+        step = time_steps(values)
     except BankError as exc:  # the compiler never writes a bank the runtime would refuse
         raise ConfigError("", f"the compiled bank would not load in the flight runtime: "
                           f"[{exc.key}] {exc.message}") from None
     sec["step_timing"] = time.perf_counter() - t
     say(f"step timing: median {step.median * 1e6:.0f} us, p99 {step.p99 * 1e6:.0f} us over {step.steps} "
         f"stress steps, each a new state and reference across the envelope (Ts = {cfg.sample_time * 1e6:.0f} us)")
+
+    t = time.perf_counter()
+    from bankc.runtime import Bank
+
+    margins = bank_margins(Bank.from_values(values))
+    sec["margins"] = time.perf_counter() - t
+    say(f"margins: {margins.summary_line()}")
     return BuildResult(None, cfg, env, models, gaps, red, ctrl, sec, {k: int(v) for k, v in alternatives.items()},
-                       step_time=step)
+                       step_time=step, margins=margins)
 
 
 def build(config=None, output=None, **kwargs) -> Path:
