@@ -271,3 +271,14 @@ def test_build_reports_the_margins_of_the_bank_it_wrote(tmp_path):
     assert m.summary_line() in line
     for w in m.warnings():
         assert w in res.output
+
+
+def test_a_one_point_bank_is_checked_at_its_point(tmp_path):
+    """The LMPC baseline's bank (``points_deg = [[0, 0]]``): no point lies between points."""
+    from bankc.sim.evaluate import hover_bank, load_evaluation_bank
+
+    bank = hover_bank(load_evaluation_bank(FLIGHT).config, tmp_path)
+    m = bank_margins(bank)
+    assert m.points.shape == (1, 2) and np.allclose(m.points, bank.operating_points)
+    own = loop_margins(bank.model_A[0], bank.model_B[0], bank.K0[0], bank.sample_time)
+    assert m.worst["mimo"]["disk"] == own.disk[0]

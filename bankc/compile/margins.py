@@ -352,7 +352,8 @@ def fine_points(bank, factor: int = REFINE):
     A grid: each axis spacing cut into ``factor`` (so the build's points are included) and
     extended by ``factor // 2`` fine steps past the outermost values (within the half spacing
     the envelope reaches); pitch kept within ``SINGULARITY_MARGIN`` of +-90 deg. A list: a
-    lattice over its bounding box with ``factor`` steps per largest nearest-neighbour distance.
+    lattice over its bounding box with ``factor`` steps per largest nearest-neighbour distance
+    (a single point: itself).
 
     Parameters
     ----------
@@ -373,6 +374,9 @@ def fine_points(bank, factor: int = REFINE):
     if bank.envelope_kind == "grid":
         r = _refine_axis(bank.roll_values, int(factor), bool(bank.roll_periodic), -math.pi, math.pi)
         p = _refine_axis(bank.pitch_values, int(factor), False, -p_lim, p_lim)
+    elif np.asarray(bank.operating_points).shape[0] < 2:  # one point: nothing lies between points
+        ops = np.asarray(bank.operating_points, float)
+        return ops.copy(), (ops[:, 0].copy(), ops[:, 1].copy())
     else:
         from bankc.runtime.selector import _largest_nearest_neighbour_distance
 
