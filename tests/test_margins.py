@@ -282,3 +282,13 @@ def test_a_one_point_bank_is_checked_at_its_point(tmp_path):
     assert m.points.shape == (1, 2) and np.allclose(m.points, bank.operating_points)
     own = loop_margins(bank.model_A[0], bank.model_B[0], bank.K0[0], bank.sample_time)
     assert m.worst["mimo"]["disk"] == own.disk[0]
+
+
+def test_build_and_validate_refine_as_far_as_the_point_cap_allows(flight):
+    """11 x 11 points: 3x is 33 x 33 = 1089, 2x is 23 x 23 = 529, 1x the 121 points themselves."""
+    from bankc.compile.margins import default_refine
+
+    assert default_refine(flight) == 3
+    assert default_refine(flight, max_points=1088) == 2
+    assert default_refine(flight, max_points=528) == 1
+    assert default_refine(flight, max_points=120) is None

@@ -44,7 +44,7 @@ def _table(summary: dict) -> str:
          f"on this machine, stress test: every step a new state and reference across the envelope "
          f"(Ts = {s['sample_time_s'] * 1e6:.0f} us)" if s["step_median_s"] is not None
          else "  step time         not measured"),
-        f"  margins           {s['margins']['line']}" if s["margins"] is not None else "  margins           not computed",
+        f"  margins           {s['margins']['line']}",
         "  time per stage    " + ", ".join(f"{k} {v:.2f} s" for k, v in s["seconds"].items()),
         f"  content digest    {s['content_digest']}",
     ]

@@ -51,15 +51,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bankc.compile.linearize import linearize
-from bankc.quadrotor import SINGULARITY_MARGIN
+from bankc.quadrotor import SINGULARITY_MARGIN, attitude_distance
 
-__all__ = ["FLOORS", "mimo_bound", "N_FREQUENCIES", "REFINE", "MarginFloors", "LoopMargins", "BankMargins",
-           "loop_margins", "fine_points", "bank_margins", "disk_to_gain_phase"]
+__all__ = ["FLOORS", "MAX_POINTS", "mimo_bound", "N_FREQUENCIES", "REFINE", "MarginFloors", "LoopMargins", "BankMargins",
+           "loop_margins", "fine_points", "default_refine", "bank_margins", "disk_to_gain_phase"]
 
 #: Log-spaced frequencies of the first sweep.
 N_FREQUENCIES = 600
 #: Default fine-grid factor: each grid spacing of the build is cut into this many.
 REFINE = 3
+#: Most fine points ``bankc build`` and ``--validate`` evaluate (~7 ms a loop: under a minute).
+MAX_POINTS = 5_000
 _REFINE_ROUNDS, _REFINE_POINTS = 3, 17
 _PARABOLAS = 3  # parabolic steps on the MIMO (AB13MD) minimum
 _BISECTIONS = 60
@@ -389,23 +391,34 @@ def fine_points(bank, factor: int = REFINE):
     return np.column_stack([R.ravel(), P.ravel()]), (r, p)
 
 
-def _served(bank, points: np.ndarray) -> list[list[int]]:
-    """Controllers the runtime may fly at each point: the nearest point's, and with hysteresis
-    h every controller whose point lies within 2 h of the nearest distance (it may be held)."""
+def _served(bank, points: np.ndarray, block: int = 256) -> list[list[int]]:
+    """Controllers the runtime may fly at each point: the nearest point's (the selector's own
+    choice), and with hysteresis h every controller whose point lies within 2 h of the nearest
+    distance (the selector may still hold it)."""
     from bankc.runtime.selector import Selector
 
     sel = Selector(bank, 0.0)
     h2 = 2.0 * float(bank.hysteresis)
     ops = np.asarray(bank.operating_points, float)
-    out = []
-    for roll, pitch in points:
-        m, _ = sel.nearest(float(roll), float(pitch))
-        ctl = {int(bank.assignment[m])}
-        if h2 > 0.0:
-            d = np.array([sel.distance(roll, pitch, k) for k in range(ops.shape[0])])
-            ctl |= {int(c) for c in bank.assignment[d - d[m] <= h2]}
-        out.append(sorted(ctl))
+    nearest = [sel.nearest(float(r), float(p))[0] for r, p in points]
+    out = [[int(bank.assignment[m])] for m in nearest]
+    if h2 > 0.0:
+        for a in range(0, points.shape[0], block):
+            d = attitude_distance(points[a:a + block], ops, bool(bank.roll_periodic))
+            for i, row in enumerate(d):
+                held = bank.assignment[row - row[nearest[a + i]] <= h2]
+                out[a + i] = sorted(set(out[a + i]) | {int(c) for c in held})
     return out
+
+
+def default_refine(bank, max_points: int = MAX_POINTS) -> int | None:
+    """The fine-grid factor of ``bankc build`` and ``--validate``: the largest one up to
+    :data:`REFINE` whose grid has at most ``max_points`` points; None when even the build's
+    own points are more (the margins are then left to an explicit ``inspect --margins``)."""
+    for f in range(REFINE, 0, -1):
+        if fine_points(bank, f)[0].shape[0] <= max_points:
+            return f
+    return None
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from bankc.compile.config import BuildConfig, load_config, parse_config
 from bankc.compile.envelope import Envelope, make_envelope
 from bankc.compile.gapmatrix import GapMatrix, compute_gap_matrix
 from bankc.compile.linearize import LinearModels, linearize_scenarios
-from bankc.compile.margins import BankMargins, bank_margins
+from bankc.compile.margins import MAX_POINTS, BankMargins, bank_margins, default_refine
 from bankc.compile.reduce import METHODS, Reduction, reduce_bank
 from bankc.compile.steptime import StepTime, time_steps
 from bankc.compile.write import bank_values, write_bank
@@ -143,13 +143,20 @@ class BuildResult:
             "max_spectral_radius": float(np.nanmax(c.health_spectral_radius)),
             "step_median_s": None if self.step_time is None else self.step_time.median,
             "step_p99_s": None if self.step_time is None else self.step_time.p99,
-            "margins": None if self.margins is None else {"line": self.margins.summary_line(),
-                                                          "worst": self.margins.worst},
+            "margins": {"line": _margins_line(self.margins),
+                        "worst": None if self.margins is None else self.margins.worst},
             "sample_time_s": self.config.sample_time,
             "seconds": {k: round(v, 4) for k, v in self.seconds.items()},
             "content_digest": self.content_digest,
             "warnings": self.warnings,
         }
+
+
+def _margins_line(margins: BankMargins | None) -> str:
+    if margins is None:
+        return (f"not computed: the bank has more than {MAX_POINTS} operating points; "
+                "bankc inspect --margins --refine 1 computes them")
+    return margins.summary_line()
 
 
 def provenance() -> dict:
@@ -332,9 +339,11 @@ def compile_bank(cfg: BuildConfig, *, jobs: int = 1, progress: bool = False, log
     t = time.perf_counter()
     from bankc.runtime import Bank
 
-    margins = bank_margins(Bank.from_values(values))
+    bank = Bank.from_values(values)
+    refine = default_refine(bank)
+    margins = None if refine is None else bank_margins(bank, refine)
     sec["margins"] = time.perf_counter() - t
-    say(f"margins: {margins.summary_line()}")
+    say(f"margins: {_margins_line(margins)}")
     return BuildResult(None, cfg, env, models, gaps, red, ctrl, sec, {k: int(v) for k, v in alternatives.items()},
                        step_time=step, margins=margins)
 

@@ -30,5 +30,12 @@ def margins(view: BankView, refine: int | None = None):
 
 
 def margin_warnings(view: BankView) -> list[str]:
-    """The floor warnings of :func:`margins` at the default grid (``--validate``, ``bankc build``)."""
-    return margins(view).warnings()
+    """The floor warnings of :func:`margins` on the grid ``bankc build`` uses
+    (:func:`bankc.compile.margins.default_refine`), for ``--validate``."""
+    from bankc.compile.margins import MAX_POINTS, bank_margins, default_refine
+
+    refine = default_refine(view.bank)
+    if refine is None:
+        return [f"margins not checked: more than {MAX_POINTS} operating points (bankc inspect --margins "
+                "--refine 1 computes them)"]
+    return bank_margins(view.bank, refine).warnings()
