@@ -686,16 +686,14 @@ static int bkc_qp(bkc_workspace *ws, int c, const bkc_real x_ref[BKC_NX], bkc_re
 
 /* ---- the step (controller.py) ------------------------------------------------------------------- */
 
-/* the last guard: into the box, then scaled toward 0 into lo <= input rows u <= hi */
-static void bkc_guard(bkc_real u[BKC_NU], const bkc_real *lo, const bkc_real *hi)
+/* u scaled toward 0 until lo <= rows u <= hi, (n,) bounds with lo <= 0 <= hi */
+static void bkc_scale_into(bkc_real u[BKC_NU], const bkc_real (*rows)[3], int n, const bkc_real *lo,
+                           const bkc_real *hi)
 {
     int i;
     bkc_real s = 1, v, t;
-    for (i = 0; i < 3; i++)
-        u[i] = (bkc_u_min[i] <= u[i] && u[i] <= bkc_u_max[i]) ? u[i] : (u[i] < bkc_u_min[i] ? bkc_u_min[i] : bkc_u_max[i]);
-    for (i = 0; i < BKC_NI; i++) {
-        const bkc_real *g = bkc_in_rows[i];
-        v = g[0] * u[0] + g[1] * u[1] + g[2] * u[2];
+    for (i = 0; i < n; i++) {
+        v = rows[i][0] * u[0] + rows[i][1] * u[1] + rows[i][2] * u[2];
         if (v > hi[i]) {  /* then v > 0, as hi >= 0 */
             t = hi[i] / v;
             if (t < s) s = t;
@@ -711,28 +709,20 @@ static void bkc_guard(bkc_real u[BKC_NU], const bkc_real *lo, const bkc_real *hi
     }
 }
 
+/* the last guard: into the box, then scaled toward 0 into lo <= input rows u <= hi */
+static void bkc_guard(bkc_real u[BKC_NU], const bkc_real *lo, const bkc_real *hi)
+{
+    int i;
+    for (i = 0; i < 3; i++)
+        u[i] = (bkc_u_min[i] <= u[i] && u[i] <= bkc_u_max[i]) ? u[i] : (u[i] < bkc_u_min[i] ? bkc_u_min[i] : bkc_u_max[i]);
+    bkc_scale_into(u, bkc_in_rows, BKC_NI, lo, hi);
+}
+
 /* a bank that is not thrust-aware, flown at a thrust: scaled toward 0 into the rotor rows of /vehicle
    at that thrust as well (controller.py step), lo <= 0 <= hi (NR,) */
 static void bkc_polytope(bkc_real u[BKC_NU], const bkc_real *lo, const bkc_real *hi)
 {
-    int i;
-    bkc_real s = 1, v, t;
-    for (i = 0; i < BKC_NR; i++) {
-        const bkc_real *g = bkc_rotor_rows[i];
-        v = g[0] * u[0] + g[1] * u[1] + g[2] * u[2];
-        if (v > hi[i]) {
-            t = hi[i] / v;
-            if (t < s) s = t;
-        } else if (v < lo[i]) {
-            t = lo[i] / v;
-            if (t < s) s = t;
-        }
-    }
-    if (s < 1) {
-        u[0] *= s;
-        u[1] *= s;
-        u[2] *= s;
-    }
+    bkc_scale_into(u, bkc_rotor_rows, BKC_NR, lo, hi);
 }
 
 static void bkc_invalid(const bkc_workspace *ws, bkc_result *res)
