@@ -78,9 +78,12 @@ def test_completion_completes_commands_and_options():
     assert set(_complete("bankc ", 1)) == set(COMMANDS)
 
 
-def test_show_completion_prints_a_script_calling_the_protocol_tested_above():
+def test_show_completion_prints_a_script_calling_the_protocol_tested_above(monkeypatch):
+    # typer detects the shell from the process tree (shellingham), which fails under a CI job
+    # without a login shell; its documented switch makes --show-completion take the shell
+    monkeypatch.setenv("_TYPER_COMPLETE_TEST_DISABLE_SHELL_DETECTION", "1")
     res = runner.invoke(app, ["--show-completion", "bash"], prog_name="bankc")
-    assert res.exit_code == 0
+    assert res.exit_code == 0, (res.output, res.exception)
     assert "_BANKC_COMPLETE=complete_bash" in res.stdout and "complete " in res.stdout
 
 

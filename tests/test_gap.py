@@ -186,6 +186,45 @@ def test_gap_metric_published_pair():
     assert G.gap(P1, P2) == pytest.approx(0.0020, abs=PUBLISHED_TOL)
 
 
+def _flaky_solve(monkeypatch, failures):
+    """Make cvxpy's Problem.solve raise SolverError ``failures`` times (each call), then work;
+    returns the list of tolerances Clarabel was asked for."""
+    import cvxpy as cp
+
+    asked, real = [], cp.Problem.solve
+
+    def solve(self, *args, **kwargs):
+        asked.append(kwargs.get("tol_gap_rel"))
+        if len(asked) <= failures:
+            raise cp.error.SolverError("Solver 'CLARABEL' failed.")
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(cp.Problem, "solve", solve)
+    return asked
+
+
+def test_sdp_retries_at_a_looser_tolerance(monkeypatch):
+    # an interior-point stall at tol is retried at 100 x tol; the value still agrees with the
+    # Hamiltonian iteration to that accuracy and the status says which tolerance was met
+    P1, P2 = tf([1, 2], [1, 5, 10]), tf([1, 1], [1, 3, 10])
+    exact = G.nugap(P1, P2, solver="hamiltonian")
+    asked = _flaky_solve(monkeypatch, 1)
+    info = G.nugap_info(P1, P2, solver="sdp", tol=1e-8)
+    assert asked == [1e-8, 1e-6]
+    assert info.status.endswith("(tol 1e-06)")
+    assert info.value == pytest.approx(exact, abs=1e-5)
+    asked.clear()
+    assert G.directed_gap(P1, P2) == pytest.approx(G.directed_gap(P2, P1), abs=1e-5)
+
+
+def test_sdp_that_never_converges_names_every_attempt(monkeypatch):
+    from bankc.errors import NumericalError
+
+    _flaky_solve(monkeypatch, 99)
+    with pytest.raises(NumericalError, match=r"tol 1e-08.*tol 1e-06.*tol 0.0001"):
+        G.nugap(tf(1, [1, 1]), tf(1, [1, 2]), solver="sdp")
+
+
 def test_directed_gaps_equal_below_one():
     # Georgiou (1988): if the gap is < 1 the two directed gaps coincide
     pairs = [

@@ -47,7 +47,8 @@ class NugapInfo:
     solver : str
         ``"sdp"`` or ``"hamiltonian"``.
     status : str
-        ``"optimal"`` / ``"optimal_inaccurate"`` (cvxpy status of the SDP),
+        ``"optimal"`` / ``"optimal_inaccurate"`` (cvxpy status of the SDP; followed by
+        ``" (tol T)"`` when Clarabel only converged at a looser tolerance T on a retry),
         ``"converged"`` (Hamiltonian), ``"static"`` (no states: closed form) or
         ``"winding"`` (value fixed at 1 by the winding condition).
     """

@@ -99,26 +99,47 @@ def fi_problem(N: int, m: int, q: int):
     return _SDP_CACHE[key]
 
 
+#: Clarabel's accuracy on each attempt, relative to the requested ``tol``: an interior-point
+#: method may stall ("insufficient progress") just short of a tight tolerance on a
+#: nearly degenerate LMI; a looser retry then converges, and the status names the tolerance
+#: that was met. Callers bracket the value by exact numbers where they can
+#: (:func:`bankc.gap.gapmetric.directed_gap`).
+_RETRY_FACTORS = (1.0, 1e2, 1e4)
+
+
 def solve_lmi(prob, gamma, values, params, tol: float, what: str):
     """Set ``params`` to ``values``, solve ``prob`` with Clarabel to accuracy ``tol``; return
-    (optimal value of the variable ``gamma``, cvxpy status). ``what`` names the LMI in errors."""
+    (optimal value of the variable ``gamma``, cvxpy status). ``what`` names the LMI in errors.
+
+    When Clarabel fails or stops short at ``tol``, the solve is retried at 100 and 10,000
+    times ``tol`` (at most 1e-4); the status then reads e.g. ``"optimal (tol 1e-06)"``.
+    Raises :class:`NumericalError` naming every attempt when none converges.
+    """
     import cvxpy as cp
 
     for par, val in zip(params, values):
         par.value = val
-    with warnings.catch_warnings():
-        # cvxpy warns "Solution may be inaccurate" on OPTIMAL_INACCURATE; we report the
-        # status in NugapInfo instead
-        warnings.filterwarnings(
-            "ignore", message="Solution may be inaccurate", category=UserWarning
-        )
-        try:
-            prob.solve(solver=cp.CLARABEL, warm_start=False, **_clarabel_options(tol))
-        except cp.error.SolverError as exc:
-            raise NumericalError(f"{what}: Clarabel failed ({exc})") from exc
-    if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or gamma.value is None:
-        raise NumericalError(f"{what}: Clarabel returned status {prob.status!r}")
-    return float(gamma.value), str(prob.status)
+    tried = []
+    for factor in _RETRY_FACTORS:
+        t = tol * factor if factor == 1.0 else min(tol * factor, 1e-4)
+        if factor != 1.0 and t <= tol:
+            break
+        with warnings.catch_warnings():
+            # cvxpy warns "Solution may be inaccurate" on OPTIMAL_INACCURATE; we report the
+            # status in NugapInfo instead
+            warnings.filterwarnings(
+                "ignore", message="Solution may be inaccurate", category=UserWarning
+            )
+            try:
+                prob.solve(solver=cp.CLARABEL, warm_start=False, **_clarabel_options(t))
+            except cp.error.SolverError as exc:
+                tried.append(f"tol {t:g}: Clarabel failed ({exc})")
+                continue
+        if prob.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and gamma.value is not None:
+            status = str(prob.status)
+            return float(gamma.value), status if factor == 1.0 else f"{status} (tol {t:g})"
+        tried.append(f"tol {t:g}: status {prob.status!r}")
+    raise NumericalError(f"{what}: no Clarabel solve converged ({'; '.join(tried)})")
 
 
 def hinf_sdp(A, B, C, D, tol: float):
