@@ -18,7 +18,12 @@ runs it, else "moves"; :func:`bankc.export.constants.exportable_modes`):
   C program, each step timed with ``clock_gettime(CLOCK_MONOTONIC)``; ``C steady`` and
   ``C switch``: its steps outside and inside a soft switch (mode "moves": both controllers'
   QPs solved, their first moves blended);
-* ``python-on-C step``: ``MMPC(bank, backend="c").step`` (cffi), timed as the Python step.
+* ``python-on-C step``: ``MMPC(bank, backend="c").step`` (cffi), timed as the Python step;
+* ``steady step at hover``: the C step on ``hover_trace`` of benchmarks/mcu/qemu.py (errors of
+  1e-4, no row active) against ``benchmarks/mcu/floor.c`` built on the same export (V = K e
+  and its rows against their bounds: the least work of an unconstrained step), as the MCU
+  benchmark counts them on the Cortex-M targets; a step takes ~100 ns, so blocks of 64 steps
+  are timed and the median of their means is reported (stretch target: within 3x).
 
 Targets: C step median <= 1.5 us, C switch step <= 10 us, python-on-C <= 3 us and >= 3x
 faster than the Python step; the switch-step median <= 2x the steady-step median, in
@@ -93,6 +98,88 @@ int main(int argc, char **argv)
     return 0;
 }
 """
+
+
+#: steady step against its floor on this machine: steps per timed block (a step is ~100 ns,
+#: near the clock's resolution, so blocks of steps are timed and their means' median taken)
+FLOOR_BLOCK = 64
+
+_FLOOR_DRIVER = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include PREFIX_HEADER
+static WS ws;
+int main(int argc, char **argv)
+{
+    FILE *f = fopen(argv[1], "rb");
+    long n, k, b, nb, rep;
+    double *in, *out;
+    SETTINGS s;
+    RESULT r;
+    struct timespec t0, t1;
+    if (f == NULL || fread(&n, sizeof n, 1, f) != 1) return 2;
+    in = malloc((size_t)n * 12 * sizeof *in);
+    nb = n / BLOCK;
+    out = malloc((size_t)nb * sizeof *out);
+    if (in == NULL || out == NULL || fread(in, sizeof *in, (size_t)n * 12, f) != (size_t)n * 12) return 2;
+    fclose(f);
+    DEFAULTS(&s);
+    if (INIT(&ws, &s) != 0) return 3;
+    for (rep = 0; rep < 2; rep++)  /* the first pass warms caches and branch predictors */
+        for (b = 0; b < nb; b++) {
+            clock_gettime(CLOCK_MONOTONIC, &t0);
+            for (k = b * BLOCK; k < (b + 1) * BLOCK; k++) STEP(&ws, in + 12 * k, in + 12 * k + 6, &r);
+            clock_gettime(CLOCK_MONOTONIC, &t1);
+            out[b] = ((double)(t1.tv_sec - t0.tv_sec) * 1e9 + (double)(t1.tv_nsec - t0.tv_nsec)) / BLOCK;
+        }
+    f = fopen(argv[2], "wb");
+    if (f == NULL || fwrite(out, sizeof *out, (size_t)nb, f) != (size_t)nb) return 4;
+    fclose(f);
+    return 0;
+}
+"""
+
+
+def build_floor_pair(bank, folder: Path, mode: str) -> tuple[Path, Path]:
+    """Two host programs timing blocks of steps: the exported library's step, and
+    benchmarks/mcu/floor.c built on the same export's header and constants (the least work of
+    an unconstrained step, as on the Cortex-M targets), both -O2."""
+    import shutil
+
+    from bankc.export import build, export_bank
+
+    exes = []
+    for prefix in ("steady", "floor"):
+        ex = export_bank(bank, folder / f"{prefix}-lib", prefix=prefix, mode=mode)
+        sources = build.library_sources(ex.directory, prefix)
+        flags = ["-std=c99", *build.OPT, f"-I{ex.directory}", f'-DPREFIX_HEADER="{prefix}.h"',
+                 f"-DWS={prefix}_workspace", f"-DSETTINGS={prefix}_settings", f"-DRESULT={prefix}_result",
+                 f"-DDEFAULTS={prefix}_default_settings", f"-DINIT={prefix}_init", f"-DSTEP={prefix}_step",
+                 f"-DBLOCK={FLOOR_BLOCK}"]
+        if prefix == "floor":  # floor.c in place of the library's step source
+            shutil.copyfile(ROOT / "benchmarks" / "mcu" / "floor.c", ex.directory / "floor.c")
+            flags.append("-DFLOOR_PREFIX=floor")
+        driver = folder / f"{prefix}_driver.c"
+        driver.write_text(_FLOOR_DRIVER)
+        exe = folder / f"{prefix}_bench"
+        build.compile_program([driver, *sources], exe, flags=flags)
+        exes.append(exe)
+    return exes[0], exes[1]
+
+
+def block_times(exe: Path, x, ref, folder: Path) -> np.ndarray:
+    """Mean ns per step of each block of FLOOR_BLOCK steps (second pass) on the trace."""
+    n = len(x) - len(x) % FLOOR_BLOCK
+    inputs = np.zeros((n, 12))
+    inputs[:, :6], inputs[:, 6:6 + ref.shape[1]] = x[:n], ref[:n]
+    src, dst = folder / f"{exe.name}.in", folder / f"{exe.name}.out"
+    with open(src, "wb") as fh:
+        fh.write(np.int64(n).tobytes())
+        fh.write(inputs.tobytes())
+    subprocess.run([str(exe), str(src), str(dst)], check=True, timeout=600)
+    return np.fromfile(dst, dtype=np.float64)
 
 
 def build_c_bench(bank, folder: Path, mode: str) -> Path:
@@ -189,12 +276,26 @@ def main(argv=None) -> int:
             samples["c_switch"].append(tc[csw])
             c_switch_steps = int(csw.sum())
             samples["python_on_c"].append(python_on_c_times(bank, mode, x, ref))
+        # the steady step at hover (no row active) against floor.c, as on the Cortex-M targets
+        sys.path.insert(0, str(ROOT / "benchmarks" / "mcu"))
+        from qemu import hover_trace
+
+        hx, href, _, _ = hover_trace(bank, 1000 * FLOOR_BLOCK)
+        steady_exe, floor_exe = build_floor_pair(bank, Path(tmp), mode)
+        hover = {"c_hover_steady": [], "c_floor": []}
+        for _ in range(a.rounds):
+            hover["c_hover_steady"].append(block_times(steady_exe, hx, href, Path(tmp)))
+            hover["c_floor"].append(block_times(floor_exe, hx, href, Path(tmp)))
     res = {k: _stats(np.concatenate(v)) for k, v in samples.items()}
+    # block means in ns -> us, medians over blocks
+    res.update({k: _stats(np.concatenate(v) / 1e3) for k, v in hover.items()})
+    floor_ratio = res["c_hover_steady"]["median_us"] / res["c_floor"]["median_us"]
     speedup = res["python"]["median_us"] / res["python_on_c"]["median_us"]
     ratios = {name: res[sw]["median_us"] / res[st]["median_us"] for name, (sw, st, _) in RATIO_TARGETS.items()}
     targets = {name: res[key]["median_us"] <= limit for name, (key, limit) in TARGETS.items()}
     targets["python_on_c_ge_3x_faster"] = speedup >= 3.0
     targets.update({name: ratios[name] <= limit for name, (_, _, limit) in RATIO_TARGETS.items()})
+    targets["c_hover_steady_le_3x_floor"] = floor_ratio <= 3.0
     label = {"python": "python step (MMPC.step)", "python_steady": "python steady step",
              "python_switch": "python switch step", "raw": "raw DAQP solve (daqp.Model)",
              "c_step": "C step", "c_steady": "C steady step", "c_switch": "C switch step",
@@ -210,11 +311,15 @@ def main(argv=None) -> int:
           f"{res['python']['median_us'] / res['c_step']['median_us']:.1f}x")
     print(f"switch / steady step medians: python {ratios['python_switch_le_2x_steady']:.2f}x, "
           f"C {ratios['c_switch_le_2x_steady']:.2f}x")
+    print(f"steady step at hover (no row active, medians of {FLOOR_BLOCK}-step block means): C "
+          f"{res['c_hover_steady']['median_us'] * 1e3:.0f} ns against the floor "
+          f"{res['c_floor']['median_us'] * 1e3:.0f} ns (benchmarks/mcu/floor.c): {floor_ratio:.2f}x")
     print("targets: " + ", ".join(f"{k}={'yes' if v else 'NO'}" for k, v in targets.items()))
     print(json.dumps({"benchmark": "bench_export", "bank": a.bank, "mode": mode, "rounds": a.rounds,
                       "steps": steps, "switch_steps_per_round": switch_steps,
                       "c_switch_steps_per_round": c_switch_steps, "results": res,
                       "speedup_python_over_python_on_c": speedup, "switch_to_steady": ratios,
+                      "hover_steady_to_floor": floor_ratio, "floor_block": FLOOR_BLOCK,
                       "targets": targets, "compiler": find_compiler(), "flags": OPT,
                       "python": platform.python_version()}))
     return 0
