@@ -15,7 +15,6 @@ import numpy as np
 
 from bankc import format as fmt
 from bankc.review.view import BankView
-from bankc.runtime.checks import closed_loop_radius
 
 __all__ = ["Problem", "review", "closed_loop_speed", "CHECK_FAMILIES", "SLOW_TIME_CONSTANT", "RECOMPUTE_RTOL", "LAYOUT_RANK"]
 
@@ -75,12 +74,6 @@ class Problem:
 
 #: What a check yields: a problem, or a warning for the reviewer.
 Finding = Problem | str
-
-
-def _time_constant(rho: float, Ts: float) -> float:
-    if rho >= 1.0:
-        return math.inf
-    return 0.0 if rho == 0.0 else -Ts / math.log(rho)
 
 
 def _close(a: float, b: float) -> bool:
@@ -233,9 +226,11 @@ def _nearest_representative(f: _Facts) -> Iterator[Finding]:
     better = np.flatnonzero(d.min(axis=1) < own)
     if better.size:
         i = int(better[0])
-        yield (f"{better.size} point(s) not served by their nearest representative (first: "
+        yield (f"{better.size} point(s) not served by their nearest representative by gap (first: "
                f"roll {ops[i, 0]:.1f}, pitch {ops[i, 1]:.1f} deg, controller {f.assign[i]} at "
-               f"{own[i]:.4f}, controller {int(np.argmin(d[i]))} at {d[i].min():.4f})")
+               f"{own[i]:.4f}, controller {int(np.argmin(d[i]))} at {d[i].min():.4f}); expected: the "
+               f"reduction gives each point the nearest representative in roll/pitch among those that "
+               f"cover it (gap < {f.th:g}), so such a point is still covered")
 
 
 # --- controllers ------------------------------------------------------------------------------
@@ -248,52 +243,6 @@ def _prediction_models(f: _Facts) -> Iterator[Finding]:
             c = int(np.flatnonzero(np.any(ctl != grid, axis=(1, 2)))[0])
             yield Problem(f"/controllers/{name}", f"controller {c}: prediction model differs "
                           f"from /models/{name} of its representative (model {f.reps[c]})")
-
-
-def _health(f: _Facts) -> Iterator[Finding]:
-    """NaN exactly where a controller does not serve a point; then the figures recomputed."""
-    pattern = list(_health_pattern(f))
-    yield from pattern
-    if not pattern:
-        yield from _health_served(f)
-        yield from _health_own(f)
-
-
-def _health_pattern(f: _Facts) -> Iterator[Finding]:
-    for key in ("/controllers/health_spectral_radius", "/controllers/health_time_constant"):
-        bad = np.argwhere(np.isnan(f.v[key]) == f.served)
-        if bad.size:
-            c, j = (int(x) for x in bad[0])
-            what = "NaN although controller serves it" if f.served[c, j] else "a number although not served"
-            yield Problem(key, f"[{c}, {j}] is {what}")
-
-
-def _health_served(f: _Facts) -> Iterator[Finding]:
-    """rho[c, j]: the largest spectral radius of A + B K0 over point j's scenario models."""
-    v, K0, Ts = f.v, f.bank.K0, f.bank.sample_time
-    rho, tau = v["/controllers/health_spectral_radius"], v["/controllers/health_time_constant"]
-    for c, j in np.argwhere(f.served):
-        want = max(closed_loop_radius(v["/models/A"][k], v["/models/B"][k], K0[c])
-                   for k in range(j * f.S, (j + 1) * f.S))
-        if not _close(float(rho[c, j]), want):
-            yield Problem("/controllers/health_spectral_radius",
-                          f"[{c}, {j}] is {rho[c, j]!r}, recomputed {want!r}")
-            return
-        if not _close(float(tau[c, j]), _time_constant(float(rho[c, j]), Ts)):
-            yield Problem("/controllers/health_time_constant",
-                          f"[{c}, {j}] is {tau[c, j]!r}, -Ts/ln(rho) gives "
-                          f"{_time_constant(float(rho[c, j]), Ts)!r}")
-            return
-
-
-def _health_own(f: _Facts) -> Iterator[Finding]:
-    b, own_tau = f.bank, f.v["/controllers/health_own_time_constant"]
-    for c in range(f.Mr):
-        want = _time_constant(closed_loop_radius(b.A[c], b.B[c], b.K0[c]), b.sample_time)
-        if not _close(float(own_tau[c]), want):
-            yield Problem("/controllers/health_own_time_constant",
-                          f"controller {c}: {own_tau[c]!r}, recomputed {want!r}")
-            return
 
 
 def _closed_loops(f: _Facts) -> Iterator[Finding]:
@@ -323,7 +272,6 @@ CHECK_FAMILIES = (
     ("threshold", _threshold),
     ("reduction", _reduction),
     ("prediction models", _prediction_models),
-    ("closed-loop health", _health),
     ("closed-loop speed", _closed_loops),
 )
 

@@ -7,7 +7,10 @@ the vehicle (eq. 5 linearized, ZOH), the controllers from the models (eq. 8-9 co
 the torque set compared with the rotors (eq. 3), and every controller's unconstrained law
 u = K0 e must stabilize its own model and every model it serves (:func:`closed_loop_radius`
 below :data:`MAX_CLOSED_LOOP_RADIUS`), recomputed here, never read from the stored health
-figures.
+figures; those figures must then equal the recomputed ones. Two meaning checks more: the
+weights Q + P see every mode of a controller's model that does not decay by itself
+(detectability, :func:`undetected_mode`: the angle errors are weighted), and the torque set
+gives at least :data:`MIN_ANGULAR_ACCELERATION` about each axis from u = 0.
 
 Caps (:data:`CAPS`): chosen so that :class:`bankc.runtime.MMPC` builds in well under a
 second and stays light in memory on a 2-core machine (measured: ``MMPC()`` of a 15-controller
@@ -28,10 +31,11 @@ import numpy as np
 
 from bankc import format as fmt
 from bankc.format import INPUT_LIMITS, MIN_GRID_SPACING, SWITCHING_MODES
+from bankc.mpc import time_constant
 from bankc.quadrotor import jacobians, zoh
 
-__all__ = ["CAPS", "MAX_HESSIAN", "MAX_CLOSED_LOOP_RADIUS", "MIN_GRID_SPACING", "beyond_caps",
-           "closed_loop_radius", "validate"]
+__all__ = ["CAPS", "MAX_HESSIAN", "MAX_CLOSED_LOOP_RADIUS", "MIN_ANGULAR_ACCELERATION", "MIN_GRID_SPACING",
+           "HEALTH_RTOL", "beyond_caps", "closed_loop_radius", "undetected_mode", "authority", "validate"]
 
 #: Size caps of a bank the runtime flies (the compiler's config limits lie inside them).
 CAPS = {
@@ -53,6 +57,19 @@ MAX_HESSIAN = 1e26
 #: room for eigenvalues computed 1 +- a few eps where the law leaves a mode alone (rates-only
 #: weights keep the angle integrators' eigenvalue 1). banks/paper.h5's largest is 1 - 2.5e-6.
 MAX_CLOSED_LOOP_RADIUS = 1.0 - 1e-9
+#: Least angular acceleration (rad/s^2) the torque set must give about each body axis, both
+#: signs, from u = 0: its reach along +-e_i divided by the inertia J_ii. At 0.1 rad/s^2 a
+#: 45 deg attitude change takes at least 5.6 s (bang-bang, 2 sqrt(angle / acceleration)); the
+#: committed banks give 3.2 (the flight vehicle's yaw) to 1,125 rad/s^2. It refuses the sets
+#: that cannot correct the attitude (a zero box, rows that admit only u = 0), whatever the rest
+#: of the bank says.
+MIN_ANGULAR_ACCELERATION = 0.1
+#: Relative tolerance of the stored health figures against the recomputed ones.
+HEALTH_RTOL = 1e-8
+#: A mode of A counts as not decaying by itself at |lambda| >= 1 - this; it is unseen by the
+#: weights when the smallest singular value of [A - lambda I; W^1/2] is below this times
+#: max(1, |A|, |W^1/2|) (an unseen eigenvalue 1 of a Jordan block is computed ~1e-8 off).
+_DETECT_TOL = 1e-6
 
 
 def validate(b, *, served: bool = True) -> None:
@@ -67,8 +84,10 @@ def validate(b, *, served: bool = True) -> None:
     _weights(b)
     _models(b, dims)
     _condensed(b)
+    _detectability(b)
     _stability(b, dims, served)
     _inputs(b)
+    _authority(b)
     _states(b, dims)
 
 
@@ -330,25 +349,92 @@ def closed_loop_radius(A, B, K0) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(A + B @ K0))))
 
 
+def undetected_mode(A, W):
+    """A mode of A that does not decay by itself and that the weight W does not see, or None.
+
+    The PBH test of detectability of (W^1/2, A): for each eigenvalue lambda of A with
+    |lambda| >= 1 - 1e-6, [A - lambda I; W^1/2] must have full column rank.
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+    W : ndarray, shape (n, n)
+        Symmetric positive semidefinite.
+
+    Returns
+    -------
+    None, or (lambda, v): the eigenvalue and the unit direction (shape (n,)) the weight misses.
+    """
+    n = A.shape[0]
+    w, V = np.linalg.eigh(0.5 * (W + W.T))
+    Wh = (V * np.sqrt(np.clip(w, 0.0, None))) @ V.T
+    scale = max(1.0, float(np.linalg.norm(A, 2)), float(np.linalg.norm(Wh, 2)))
+    for lam in np.linalg.eigvals(A):
+        if abs(lam) < 1.0 - _DETECT_TOL:
+            continue
+        _, sv, Vh = np.linalg.svd(np.vstack([A - lam * np.eye(n), Wh]))
+        if sv[-1] <= _DETECT_TOL * scale:
+            v = Vh[-1].conj()
+            return complex(lam), np.real(v / np.linalg.norm(v))
+    return None
+
+
+def _detectability(b) -> None:
+    """Q + P see every mode of each controller's model that does not decay by itself: the
+    angle errors (integrators of the rates) are weighted."""
+    for c in range(b.A.shape[0]):
+        miss = undetected_mode(b.A[c], b.Q[c] + b.P[c])
+        if miss is not None:
+            lam, v = miss
+            ev = f"{lam.real:.6g}" if lam.imag == 0.0 else f"{lam.real:.6g}{lam.imag:+.3g}j"
+            b.bad("Q", f"controller {c}'s weights Q + P leave a mode of its model unweighted that does "
+                  f"not decay by itself (eigenvalue {ev}, direction "
+                  f"{np.round(v, 3).tolist()} in [roll, pitch, yaw, p, q, r]): weight the angle errors")
+
+
+def _same(stored: float, want: float) -> bool:
+    if math.isinf(stored) or math.isinf(want):
+        return stored == want
+    return abs(stored - want) <= HEALTH_RTOL * max(1.0, abs(stored), abs(want))  # False for NaN
+
+
 def _stability(b, dims: dict, served: bool) -> None:
     """Each controller's K0 stabilizes its own model and the scenario models of every point
-    it is assigned (a Q that leaves the angles unweighted, or weights a mix the law can
-    hold still while the attitude drifts, fails here)."""
-    S = dims["S"]
+    it is assigned (a Q that weights a mix the law can hold still while the attitude drifts
+    fails here); the stored health figures then equal these spectral radii (NaN exactly
+    where a controller does not serve) and their time constants -Ts / ln(rho)."""
+    S, Ts = dims["S"], b.sample_time
     for c in range(b.A.shape[0]):
         rho = closed_loop_radius(b.A[c], b.B[c], b.K0[c])
         if not rho < MAX_CLOSED_LOOP_RADIUS:
             b.bad("K0", f"controller {c}'s unconstrained law does not stabilize its own model: spectral "
                   f"radius of A + B K0 = {rho:.12g} (must be < {MAX_CLOSED_LOOP_RADIUS!r}); its Q, P leave a "
                   "mode of the attitude unweighted")
+        if served and not _same(float(b.health_own_time_constant[c]), time_constant(rho, Ts)):
+            b.bad("health_own_time_constant", f"controller {c}: stored {b.health_own_time_constant[c]!r} s, "
+                  f"recomputed from its model and K0 {time_constant(rho, Ts)!r} s")
     if not served:
         return
+    rho_st, tau_st = b.health_spectral_radius, b.health_time_constant
     for j, c in enumerate(b.assignment):
+        rho = -math.inf
         for k in range(j * S, (j + 1) * S):
-            rho = closed_loop_radius(b.model_A[k], b.model_B[k], b.K0[c])
-            if not rho < MAX_CLOSED_LOOP_RADIUS:
+            r = closed_loop_radius(b.model_A[k], b.model_B[k], b.K0[c])
+            if not r < MAX_CLOSED_LOOP_RADIUS:
                 b.bad("K0", f"controller {int(c)} does not stabilize model {k} of point {j}, which it "
-                      f"serves: spectral radius of A + B K0 = {rho:.12g} (must be < {MAX_CLOSED_LOOP_RADIUS!r})")
+                      f"serves: spectral radius of A + B K0 = {r:.12g} (must be < {MAX_CLOSED_LOOP_RADIUS!r})")
+            rho = max(rho, r)
+        if not _same(float(rho_st[c, j]), rho):
+            b.bad("health_spectral_radius", f"[{int(c)}, {j}] is {rho_st[c, j]!r}, recomputed {rho!r}")
+        if not _same(float(tau_st[c, j]), time_constant(rho, Ts)):
+            b.bad("health_time_constant", f"[{int(c)}, {j}] is {tau_st[c, j]!r}, -Ts/ln(rho) gives "
+                  f"{time_constant(rho, Ts)!r}")
+    served_by = np.asarray(b.assignment)[None, :] == np.arange(b.A.shape[0])[:, None]
+    for name, stored in (("health_spectral_radius", rho_st), ("health_time_constant", tau_st)):
+        stray = np.argwhere(~served_by & ~np.isnan(stored))
+        if stray.size:
+            c, j = (int(x) for x in stray[0])
+            b.bad(name, f"[{c}, {j}] is a number although controller {c} does not serve point {j} (NaN there)")
 
 
 # --- the input set ------------------------------------------------------------------------------
@@ -386,6 +472,46 @@ def _inputs(b) -> None:
         if not (np.all(d >= lo - tol) and np.all(d <= hi + tol)):  # False for NaN too
             b.bad("u_max", f"the torque set promises {np.round(v, 6).tolist()} N*m, which the rotors "
                   f"cannot deliver at hover thrust")
+
+
+def authority(u_min, u_max, G, g_lo, g_hi, *, binding: bool = False):
+    """Reach of {u_min <= u <= u_max, g_lo <= G u <= g_hi} from u = 0 along +e_i and -e_i.
+
+    Returns
+    -------
+    ndarray, shape (3, 2)
+        [axis, (+, -)]: the largest t >= 0 with +-t e_i in the set, N*m (inf if unbounded);
+        the set must hold u = 0.
+    names : list of list of str
+        With ``binding``: [axis][sign] the bound that stops it first (``"u_max"``, ``"u_min"``,
+        ``"input_max"`` or ``"input_min"``).
+    """
+    out = np.empty((3, 2))
+    names = [["", ""] for _ in range(3)]
+    for i in range(3):
+        for s, sign in enumerate((1.0, -1.0)):
+            t, name = (float(u_max[i]), "u_max") if sign > 0 else (-float(u_min[i]), "u_min")
+            for g, lo, hi in zip(G, g_lo, g_hi):
+                gi = sign * float(g[i])
+                if gi > 0.0 and float(hi) / gi < t:
+                    t, name = float(hi) / gi, "input_max"
+                elif gi < 0.0 and float(lo) / gi < t:
+                    t, name = float(lo) / gi, "input_min"
+            out[i, s], names[i][s] = t, name
+    return (out, names) if binding else out
+
+
+def _authority(b) -> None:
+    """About each axis and sign the torque set gives >= MIN_ANGULAR_ACCELERATION from u = 0
+    (:func:`authority`, divided by the inertia's diagonal)."""
+    have, names = authority(b.u_min, b.u_max, b.input_rows, b.input_min, b.input_max, binding=True)
+    accel = have / np.diag(np.asarray(b.inertia, dtype=float))[:, None]
+    i, s = np.unravel_index(int(np.argmin(accel)), accel.shape)
+    if not accel[i, s] >= MIN_ANGULAR_ACCELERATION:  # False for NaN
+        axis = ("roll", "pitch", "yaw")[i]
+        b.bad(names[i][s], f"the torque set reaches {have[i, s]:.6g} N*m along {'+-'[s]}{axis} from u = 0: "
+              f"{accel[i, s]:.3g} rad/s^2 on its inertia, below the {MIN_ANGULAR_ACCELERATION:g} rad/s^2 "
+              "a bank must give about each axis")
 
 
 def _vertices(u_min, u_max, G, g_lo, g_hi) -> list:

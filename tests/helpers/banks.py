@@ -198,7 +198,30 @@ def bank_values(*, n_roll=6, n_pitch=3, roll_group=2, periodic=True, lam=0.5, mo
             vals[f"/vehicle/{k}"] = v
     if thrust_aware:
         vals["/controllers@input_limits"] = "rotor"
-    return vals
+    return with_health(vals)
+
+
+def with_health(vals: dict) -> dict:
+    """``vals`` with the health figures its models and first-move gains give, as the compiler
+    writes them (:func:`bankc.mpc.closed_loop_health`): call after editing a controller, so that
+    a forgery meant to fail elsewhere stays consistent here."""
+    from bankc.mpc import closed_loop_health
+
+    A, B, K0 = vals["/controllers/A"], vals["/controllers/B"], vals["/controllers/K0"]
+    mA, mB = vals["/models/A"], vals["/models/B"]
+    assign = np.asarray(vals["/reduction/assignment"])
+    Ts = float(vals["/models/sample_time"])
+    Mr, M = A.shape[0], assign.shape[0]
+    S = mA.shape[0] // M
+    rho, tau = np.full((Mr, M), np.nan), np.full((Mr, M), np.nan)
+    for j, c in enumerate(assign):
+        rho[c, j], tau[c, j] = max(closed_loop_health(mA[k], mB[k], K0[c], Ts) for k in range(j * S, (j + 1) * S))
+    out = dict(vals)
+    out["/controllers/health_spectral_radius"] = rho
+    out["/controllers/health_time_constant"] = tau
+    out["/controllers/health_own_time_constant"] = np.array([closed_loop_health(A[c], B[c], K0[c], Ts)[1]
+                                                             for c in range(Mr)])
+    return out
 
 
 def make_bank(**kw):

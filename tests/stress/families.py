@@ -383,6 +383,31 @@ def f_unchecked(base, rng):
                 "/controllers/P": ctl(base, "P") * np.linspace(1, 3, Mr)[:, None, None]}, condense=True))]
 
 
+def f_cannot_fly(base, rng):
+    """Consistent banks that cannot fly: weights blind to the angles or to a mode the law can
+    hold still while the attitude drifts, a torque set with no authority, health figures that
+    vouch for a loop the controllers do not give."""
+    Mr = ctl(base, "A").shape[0]
+    rates = np.diag([0.0, 0.0, 0.0, 150.0, 150.0, 150.0])
+    v = np.hstack([np.eye(3), -0.2 * np.eye(3)])  # angle - 0.2 rate, per axis
+    mix = 150.0 * v.T @ v
+    lo, hi = ctl(base, "input_min"), ctl(base, "input_max")
+    rho = np.array(base.vals["/controllers/health_spectral_radius"], float)
+    out = [("rates-only Q and P, recondensed", with_changes(base, {
+                "/controllers/Q": np.repeat(rates[None], Mr, axis=0),
+                "/controllers/P": np.repeat(rates[None], Mr, axis=0)}, condense=True)),
+           ("Q = P = v v' (v = angle - 0.2 rate), recondensed", with_changes(base, {
+                "/controllers/Q": np.repeat(mix[None], Mr, axis=0),
+                "/controllers/P": np.repeat(mix[None], Mr, axis=0)}, condense=True)),
+           ("zero torque box", with_changes(base, {"/controllers/u_max": np.zeros(3), "/controllers/u_min": np.zeros(3)})),
+           ("health figures claim rho = 0.5", with_changes(base, {
+                "/controllers/health_spectral_radius": np.where(np.isnan(rho), np.nan, 0.5)}))]
+    if hi.size:
+        out.append(("rows admit only u = 0", with_changes(base, {"/controllers/input_max": 0.0 * hi,
+                                                                 "/controllers/input_min": 0.0 * lo})))
+    return out
+
+
 #: Family name -> function (base, rng) -> [(variant, values)].
 FAMILIES = {
     "weights not symmetric": f_weights_asymmetric,
@@ -403,5 +428,6 @@ FAMILIES = {
     "uncertainty scenarios": f_scenarios,
     "switching": f_switching,
     "sample time": f_sample_time,
+    "cannot fly": f_cannot_fly,
     "not read in flight": f_unchecked,
 }
