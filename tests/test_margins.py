@@ -226,8 +226,10 @@ def test_inspect_margins_json_reports_every_controller_and_the_floor_warnings():
     assert any("delay margin" in w for w in m["warnings"]) == below
 
 
-@pytest.mark.parametrize("path", BANKS, ids=[b.name for b in BANKS])
+@pytest.mark.parametrize("path", [pytest.param(b, marks=() if b.name == "flight.h5" else pytest.mark.slow)
+                                  for b in BANKS], ids=[b.name for b in BANKS])
 def test_inspect_margins_runs_on_every_committed_bank(path, tmp_path):
+    """The recommended bank in the README's suite, the other committed banks in the slow set."""
     res = runner.invoke(app, ["inspect", str(path), "--margins", "--refine", "1", "--plot", str(tmp_path)])
     assert res.exit_code == 0, res.output
     assert "worst MIMO" in res.stdout and "worst delay" in res.stdout

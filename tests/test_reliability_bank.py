@@ -28,6 +28,7 @@ SEED = 20261213
 
 # --- 1. corruption corpus -----------------------------------------------------------------------
 
+@pytest.mark.slow  # a campaign: the slow set (README)
 def test_corruption_corpus_is_rejected_or_loads_identical():
     res = corruption.run_campaign(500, SEED, workers=2)
     assert sum(res.by_class.values()) == 500
@@ -349,6 +350,7 @@ def tiny_banks(tmp_path_factory):
     return two_banks(tmp_path_factory.mktemp("tiny"))
 
 
+@pytest.mark.slow  # a campaign: the slow set (README)
 def test_killed_writer_never_loses_the_bank(tiny_banks):
     res = killed_writer.run_kills(20, SEED, banks=tiny_banks)
     report = res.report()
@@ -406,6 +408,7 @@ def test_temp_files_are_recognized_by_the_target_name(tmp_path):
 
 # --- 4. readers during replacement -----------------------------------------------------------------
 
+@pytest.mark.slow  # a campaign: the slow set (README)
 def test_readers_during_replacement_see_old_or_new_never_torn(tiny_banks):
     res = readers.run_readers(readers=2, rebuilds=3, banks=tiny_banks)
     report = res.report()

@@ -81,6 +81,7 @@ def test_matrix_checks_do_not_depend_on_units(path, n, scale):
 # --- item 5: invalid configs ------------------------------------------------------------------
 
 
+@pytest.mark.slow  # hundreds of configs: the slow set (README)
 @fast(1000)
 @given(invalid_cases())
 def test_invalid_config_is_refused_naming_the_field(case):
@@ -88,6 +89,7 @@ def test_invalid_config_is_refused_naming_the_field(case):
     assert outcome == "rejected", detail
 
 
+@pytest.mark.slow  # hundreds of configs: the slow set (README)
 @fast(300)
 @given(invalid_cases())
 def test_invalid_config_through_the_cli_exits_2_and_writes_nothing(case):
@@ -102,6 +104,7 @@ def test_invalid_config_through_a_real_process(case):
     assert outcome == "rejected", detail
 
 
+@pytest.mark.slow  # hundreds of configs: the slow set (README)
 @fast(400)
 @given(valid_configs())
 def test_valid_config_is_accepted_and_keeps_its_values(d):

@@ -42,6 +42,7 @@ def campaign(tmp_path_factory):
     return forged.campaign(_bases(), folder, steps=STEPS, seed=13, families=families, inspect_every=6)
 
 
+@pytest.mark.slow  # a campaign: the slow set (README)
 def test_every_forgery_is_refused_or_flies_safely(campaign):
     unsafe = [(r.base, r.variant, r.detail) for r in campaign if r.verdict == "unsafe"]
     assert not unsafe, unsafe[:5]
@@ -57,6 +58,7 @@ def test_every_forgery_is_refused_or_flies_safely(campaign):
     assert all(r.verdict == "safe" for r in campaign if r.family == "not read in flight")
 
 
+@pytest.mark.slow  # a campaign: the slow set (README)
 def test_inspect_validate_never_tracebacks_and_refuses_what_the_runtime_refuses(campaign):
     assert forged.inspect_problems(campaign) == []
     refused = [r for r in campaign if r.verdict == "refused" and r.inspect]

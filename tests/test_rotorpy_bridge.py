@@ -360,6 +360,7 @@ def test_a_controller_slower_than_whole_simulation_steps_is_refused(hover_bank):
         rb.run_case(quad_params, spec, rb.HeldSE3(quad_params, 0.003), sim_rate=500)
 
 
+@pytest.mark.slow  # a campaign: the slow set (README)
 @needs_rotorpy
 def test_the_study_runs_in_quick_mode(tmp_path):
     import json

@@ -345,6 +345,7 @@ def test_an_openssh_private_key_signs(tmp_path):
     _refused(bank, raw, match="not signed")  # the input is untouched with -o
 
 
+@pytest.mark.slow  # a campaign: the slow set (README)
 def test_the_signing_campaign_accepts_nothing(tmp_path):
     """A small run of tests/stress/signing.py: every family, 20 drawn cases."""
     res = signing.run(20, 11, workdir=tmp_path)
@@ -454,6 +455,7 @@ main()
 """
 
 
+@pytest.mark.slow  # a campaign: the slow set (README)
 def test_two_concurrent_signs_tell_the_truth(tmp_path, keys):
     """Real processes, started together (both wait for one file, the CLI imported): each
     either signs, or says another process is signing or changed the file; the file always

@@ -27,6 +27,7 @@ def _scene(name):
     return scene
 
 
+@pytest.mark.slow  # a campaign: the slow set (README)
 def test_every_fault_through_the_cli_runner(reference, tmp_path):
     runner = CliRunner()
     scenes = [s for s in wf.SCENES if wf.can_run(s) and s.needs != "process"]
