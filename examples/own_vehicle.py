@@ -11,14 +11,15 @@
 5. **Fly** it the way flight code does: :class:`bankc.runtime.MMPC` in a loop, one
    ``step(x, x_ref, thrust)`` per 4 ms tick, the torque mixed into rotor speeds.
 
-``--quick`` shrinks the grid and the runs (the test suite runs it that way). Everything is
-written to ``--out`` (default: a temporary folder).
+``--quick`` shrinks the grid and the runs (the test suite runs it that way). The bank is
+written to ``--out`` (default: ``own-vehicle/`` in the current folder), and each stage says
+what it does and how long it took.
 """
 
 from __future__ import annotations
 
 import argparse
-import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -114,18 +115,26 @@ def fly(path: Path, seconds: float) -> None:
         raise SystemExit("the vehicle did not reach its set point")
 
 
+STAGES = ("build the bank (linearize, gap matrix, reduce, condense, write)", "review it",
+          "simulate MMPC and LMPC on the nonlinear plant", "fly it in a loop, step by step")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--out", type=Path, help="folder for the bank (default: a temporary one)")
+    ap.add_argument("--out", type=Path, default=Path("own-vehicle"),
+                    help="folder for the bank (default: own-vehicle/ in the current folder)")
     ap.add_argument("--quick", action="store_true", help="a 5 x 5 grid and short runs (the test suite)")
     args = ap.parse_args(argv)
-    with tempfile.TemporaryDirectory() as tmp:
-        out = args.out or Path(tmp)
-        out.mkdir(parents=True, exist_ok=True)
-        path = build(out, args.quick)
-        review(path)
-        simulate(path, args.quick)
-        fly(path, 1.5 if args.quick else 3.0)
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / "own.h5"
+    steps = (lambda: build(args.out, args.quick), lambda: review(path), lambda: simulate(path, args.quick),
+             lambda: fly(path, 1.5 if args.quick else 3.0))
+    for i, (what, run_stage) in enumerate(zip(STAGES, steps), 1):
+        print(f"[{i}/{len(STAGES)}] {what} ...", flush=True)
+        t0 = time.perf_counter()
+        run_stage()
+        print(f"[{i}/{len(STAGES)}] done in {time.perf_counter() - t0:.1f} s", flush=True)
+    print(f"the bank: {path.resolve()} (fly it with bankc.runtime.MMPC(load_bank(path)))")
     return 0
 
 

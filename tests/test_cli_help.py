@@ -100,3 +100,27 @@ def test_a_file_without_a_format_attribute_is_described_not_shown_as_none(tmp_pa
         assert res.exit_code == 2, res.output
         assert "None" not in res.stderr, res.stderr
         assert "not a bankc bank: it has no root attribute 'format'" in res.stderr, res.stderr
+
+
+@pytest.mark.parametrize("call, words", [
+    (lambda: __import__("bankc.runtime", fromlist=["MMPC"]).MMPC(_bank(), mode="blend"), "weights, models, moves"),
+    (lambda: __import__("bankc.runtime", fromlist=["MMPC"]).MMPC(_bank(), solver="osqp"), "bankc, clarabel, daqp"),
+])
+def test_choice_errors_list_the_choices_as_words_not_a_python_list(call, words):
+    with pytest.raises(ValueError) as exc:
+        call()
+    assert words in str(exc.value) and "[" not in str(exc.value) and "(" not in str(exc.value).split("got")[0]
+
+
+def test_an_unknown_export_precision_lists_the_choices_as_words(tmp_path):
+    from bankc.errors import BankcValueError
+    from bankc.export import export_bank
+
+    with pytest.raises(BankcValueError, match=r"one of double, single, got 'half'$"):
+        export_bank(_bank(), tmp_path / "c", precision="half")
+
+
+def _bank():
+    from bankc.runtime import load_bank
+
+    return load_bank(ROOT / "banks" / "tuned.h5")

@@ -725,3 +725,27 @@ def test_pair_outside_the_envelope_says_so(bank, truth):
     assert [q["inside_envelope"] for q in p["points"]] == [False, True]
     text = _invoke("inspect", bank, "--pair", 100, 0, 0, 0).stdout
     assert "roll  100.0, pitch    0.0 deg lies outside the envelope" in text
+
+
+def test_the_nearest_representative_warning_says_why_it_is_expected():
+    """banks/flight.h5 assigns 3 points to a representative other than the nearest by gap; the
+    warning says that the reduction assigns by attitude among the covering representatives,
+    which the bank confirms: each such point's own controller covers it and is its nearest
+    covering representative in roll/pitch."""
+    from bankc import review as rv
+    from bankc.runtime import load_bank
+
+    path = REPO / "banks" / "flight.h5"
+    res = runner.invoke(app, ["inspect", str(path)])
+    line = next(w for w in res.output.splitlines() if "not served by their nearest" in w)
+    assert "still covered" in line and "roll/pitch" in line
+    view, bank = rv.open_bank(path), load_bank(path)
+    W = view.worst_case[:, view.representative_models]  # (M, Mr) gaps to the representatives
+    ops = np.degrees(bank.operating_points)
+    rep_ops = ops[bank.representatives]
+    for i in np.flatnonzero(W.min(axis=1) < W[np.arange(W.shape[0]), bank.assignment]):
+        c = bank.assignment[i]
+        assert W[i, c] < view.threshold
+        covering = np.flatnonzero(W[i] < view.threshold)
+        dist = np.hypot(*(rep_ops[covering] - ops[i]).T)
+        assert np.isclose(np.hypot(*(rep_ops[c] - ops[i])), dist.min())

@@ -291,3 +291,20 @@ def test_every_count_of_the_reliability_table_is_in_its_campaign_output():
         numbers = re.findall(r"\d[\d,]*(?:\.\d+)?(?:e-?\d+)?", " ".join(cells[2:4]))
         missing = [n for n in numbers if n.replace(",", "") not in text and n not in STATED_BOUNDS]
         assert not missing, f"{path.name}: docs/reliability.md states {missing} which the output does not hold"
+
+
+@pytest.mark.slow  # the margins of two banks on the build's fine grid: ~15 s
+@pytest.mark.parametrize("name", ["flight", "flight-m4"])
+def test_the_stability_margins_quoted_are_the_banks(name):
+    """The README's margins sentence, recomputed from the committed bank (bank_margins on the
+    grid `bankc build` and `inspect --margins` use)."""
+    from bankc.compile.margins import REFINE, bank_margins
+    from bankc.runtime import load_bank
+
+    w = bank_margins(load_bank(ROOT / "banks" / f"{name}.h5"), REFINE).worst
+    m, d = w["mimo"], w["delay"]
+    flat = " ".join(TEXT.split())
+    para = flat.split("**Stability margins**", 1)[1].split("**", 1)[0]
+    sentence = para.split(f"`banks/{name}.h5`", 1)[1][:120]
+    assert f"{m['disk']:.3f}" in sentence and f"{m['gain_db']:.2f} dB, {m['phase_deg']:.1f} deg" in sentence
+    assert f"{d['seconds'] * 1e3:.2f} ms ({d['samples']:.2f} samples)" in sentence

@@ -173,7 +173,7 @@ def export_bank(bank, directory, *, precision: str = "double", prefix: str | Non
     if not isinstance(bank, Bank):
         bank = load_bank(bank)
     if precision not in PRECISIONS:
-        raise BankcValueError(f"precision must be one of {sorted(PRECISIONS)}, got {precision!r}")
+        raise BankcValueError(f"precision must be one of {', '.join(sorted(PRECISIONS))}, got {precision!r}")
     prefix = _checked_prefix(default_prefix(bank) if prefix is None else str(prefix))
     mode = export_mode(bank, mode)
     out = _checked_directory(Path(directory), prefix)

@@ -358,5 +358,5 @@ def make_qp(solver: str, H, n_blocks, *, input_rows=None, A_rows=None, settings=
     try:
         cls = SOLVERS[solver]
     except KeyError:
-        raise ValueError(f"unknown solver {solver!r}; choose one of {sorted(SOLVERS)}") from None
+        raise ValueError(f"unknown solver {solver!r}; choose one of {', '.join(sorted(SOLVERS))}") from None
     return cls(H, n_blocks, input_rows, A_rows, settings)

@@ -41,7 +41,7 @@ def check_options(bank, lam, mode, hysteresis) -> tuple[float, str, float]:
     if not LAM_RANGE[0] <= lam <= LAM_RANGE[1]:
         raise ValueError(f"lam must lie in [0, 1], got {lam}")
     if mode not in SWITCHING_MODES:
-        raise ValueError(f"mode must be one of {SWITCHING_MODES}, got {mode!r}")
+        raise ValueError(f"mode must be one of {', '.join(SWITCHING_MODES)}, got {mode!r}")
     if not (hysteresis >= 0.0 and math.isfinite(hysteresis)):
         raise ValueError(f"hysteresis must be a finite angle >= 0 rad, got {hysteresis}")
     return lam, mode, hysteresis
@@ -137,7 +137,7 @@ class Settings:
     def of(cls, bank, *, solver: str, lam: float, mode: str, hysteresis: float) -> Settings:
         """Derive the settings of ``bank`` with checked options (:func:`check_options`)."""
         if solver not in SOLVERS:
-            raise ValueError(f"unknown solver {solver!r}; choose one of {sorted(SOLVERS)}")
+            raise ValueError(f"unknown solver {solver!r}; choose one of {', '.join(sorted(SOLVERS))}")
         u_min, u_max = [float(v) for v in bank.u_min], [float(v) for v in bank.u_max]
         in_rows = tuple((float(g[0]), float(g[1]), float(g[2])) for g in bank.input_rows)
         in_stored = (tuple(float(v) for v in bank.input_min), tuple(float(v) for v in bank.input_max))
