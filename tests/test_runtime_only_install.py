@@ -5,7 +5,6 @@ committed bank."""
 
 from __future__ import annotations
 
-import ast
 import json
 import os
 import re
@@ -21,6 +20,8 @@ try:
     import tomllib
 except ImportError:  # Python 3.10
     import tomli as tomllib
+
+from helpers.dists import clean_env, fresh_venv, pip, runtime_modules, tree_copy, wheel_house
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNTIME = ROOT / "runtime"
@@ -56,22 +57,13 @@ def _imported_by_the_runtime() -> tuple[list[str], set[str]]:
     return sorted(n for n in names if n.split(".")[0] == "bankc"), {n.split(".")[0] for n in names}
 
 
-def _setup_py_modules() -> tuple[str, ...]:
-    """RUNTIME_MODULES of runtime/setup.py, read without running setup()."""
-    tree = ast.parse((RUNTIME / "setup.py").read_text())
-    for node in tree.body:
-        if isinstance(node, ast.Assign) and node.targets[0].id == "RUNTIME_MODULES":
-            return ast.literal_eval(node.value)
-    raise AssertionError("runtime/setup.py defines no RUNTIME_MODULES")
-
-
 # ---- fast: the distribution's definition against the code ----------------------------------
 
 def test_the_shipped_modules_are_what_the_runtime_imports():
     bankc_modules, _ = _imported_by_the_runtime()
     cfg = _pyproject(RUNTIME / "pyproject.toml")["tool"]["setuptools"]
     assert cfg["packages"] == ["bankc", "bankc.runtime"]
-    top = sorted("bankc" if m == "__init__" else f"bankc.{m}" for m in _setup_py_modules())
+    top = sorted("bankc" if m == "__init__" else f"bankc.{m}" for m in runtime_modules())
     whole = sorted(f"bankc.runtime.{p.stem}".removesuffix(".__init__")
                    for p in (ROOT / "bankc" / "runtime").glob("*.py"))
     missing = sorted(set(bankc_modules) - set(top) - set(whole))
@@ -95,56 +87,17 @@ def test_the_dependencies_are_the_roots_runtime_ones():
 
 # ---- slow: a real venv ---------------------------------------------------------------------
 
-def _clean_env() -> dict:
-    """This environment without PYTHONPATH: nothing of this tree may look installed."""
-    return {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-
-
-def _pip(*args, check=True):
-    res = subprocess.run([sys.executable, "-m", "pip", *map(str, args)], capture_output=True,
-                         text=True, env=_clean_env())
-    if check and res.returncode != 0:
-        raise AssertionError(f"pip {' '.join(map(str, args))} failed:\n{res.stdout}\n{res.stderr}")
-    return res
-
-
-def _pip_has_python_option() -> bool:  # pip >= 22.3 installs into another interpreter
-    version = _pip("--version").stdout.split()[1]
-    return tuple(int(x) for x in version.split(".")[:2]) >= (22, 3)
-
-
 @pytest.fixture(scope="module")
 def runtime_venv(tmp_path_factory, request):
-    """A venv holding bankc-runtime built from this tree and its dependencies, nothing else.
-
-    The dependencies' wheels are kept in pytest's cache folder between runs (fetched from
-    the index the first time), so later runs install offline.
-    """
+    """A venv holding bankc-runtime built from this tree and its dependencies, nothing else
+    (helpers.dists; the dependencies' wheels are kept in pytest's cache folder between runs)."""
     tmp = tmp_path_factory.mktemp("runtime-only")
-    _pip("wheel", "--no-deps", "-w", tmp / "dist", RUNTIME)
+    # from a copy: pip wheel leaves build/ and egg-info in runtime/, and a later build there
+    # would ship what build/lib still holds
+    pip("wheel", "--no-deps", "-w", tmp / "dist", tree_copy(tmp / "src") / "runtime")
     wheel = next((tmp / "dist").glob("bankc_runtime-*.whl"))
-    venv = tmp / "venv"
-    lean = _pip_has_python_option()
-    subprocess.run([sys.executable, "-m", "venv", *(["--without-pip"] if lean else []), venv], check=True)
-    python = venv / ("Scripts/python.exe" if os.name == "nt" else "bin/python")
-
-    def install(*args, check=True):
-        if lean:
-            return _pip("--python", python, *args, check=check)
-        res = subprocess.run([python, "-m", "pip", *map(str, args)], capture_output=True, text=True,
-                             env=_clean_env())
-        assert res.returncode == 0 or not check, res.stdout + res.stderr
-        return res
-
-    cache = getattr(request.config, "cache", None)  # absent under -p no:cacheprovider
-    house = (Path(cache.mkdir("runtime-only-wheels")) if cache is not None
-             else Path(tmp_path_factory.mktemp("runtime-only-wheels")))
-    offline = ("install", "--no-index", "--find-links", house, wheel)
-    if install(*offline, check=False).returncode != 0:
-        _pip("download", "-d", house, wheel)  # the dependencies' wheels, once
-        (house / wheel.name).unlink(missing_ok=True)  # this tree's wheel is built fresh each run
-        install(*offline)
-    return python, wheel
+    house = wheel_house(request, tmp_path_factory, "runtime-only-wheels")
+    return fresh_venv(tmp / "venv", wheel, house), wheel
 
 
 def test_the_wheel_holds_the_runtime_and_nothing_of_the_compiler(runtime_venv):
@@ -187,7 +140,7 @@ def test_a_runtime_only_venv_flies_a_committed_bank(runtime_venv, tmp_path):
         }))
     """)
     out = subprocess.run([python, "-I", "-c", code, str(BANK), *HEAVY], capture_output=True,
-                         text=True, cwd=tmp_path, env=_clean_env())
+                         text=True, cwd=tmp_path, env=clean_env())
     assert out.returncode == 0, out.stderr
     r = json.loads(out.stdout)
     assert Path(r["bankc_file"]).is_relative_to(r["prefix"])  # the installed copy, not this tree
