@@ -279,6 +279,24 @@ BY_FIELD = {it.field: it for it in LAYOUT if it.field}
 CONTROLLER_FIELDS = tuple(it.field for it in LAYOUT
                           if it.path.startswith("/controllers/") and it.shape[:1] == ("Mr",))
 
+#: What a rebuild of one config reproduces. On the same machine with the same library
+#: versions: the same content digest. With another BLAS, CPU or solver version the solvers'
+#: round-off differs (the SDP gap values by about 1e-8), and with it the digest, not the bank:
+#: ``bankc diff --check`` (:func:`bankc.review.equal_within`) compares every digested element,
+#: strings, integers and booleans exactly (the config, representatives, assignment), the gap
+#: values REBUILD_GAP_VALUES to REBUILD_GAP_TOL absolute (the committed banks' gaps lie 5.6e-3
+#: or more from their threshold), every other float to REBUILD_RTOL relative to
+#: max(1, max |value|) (round-off moves their last digits), and not REBUILD_NOT_COMPARED:
+#: ill-conditioned functions of compared elements that the runtime does not read (a peak
+#: frequency is where a flat maximum lies and moves by about the square root of a change of
+#: the gap; a time constant -Ts / ln(rho) multiplies a change of the spectral radius rho by
+#: 1 / (1 - rho), some 3e5 on the paper bank). schemas/bank-format.md says the same to users.
+REBUILD_GAP_TOL = 1e-6
+REBUILD_RTOL = 1e-9
+REBUILD_GAP_VALUES = ("/gap/matrix", "/reduction/worst_case_gap", "/reduction/coverage_radius")
+REBUILD_NOT_COMPARED = ("/gap/peak_frequency", "/controllers/health_time_constant",
+                        "/controllers/health_own_time_constant")
+
 
 _FIELD_TYPES = {"f8": np.ndarray, "i8": np.ndarray, "bool": np.ndarray, "str": str}
 _SCALAR_TYPES = {"f8": float, "i8": int, "bool": bool, "str": str}

@@ -120,7 +120,7 @@ def truth(bank):
 def test_public_api_of_the_review_package():
     assert sorted(rv.__all__) == [
         "BankView", "FIGURE_PIXELS", "Figures", "Problem", "SLOW_TIME_CONSTANT", "Validation", "diff",
-        "draw_figures", "draw_margins", "heatmap_order", "margin_warnings", "margins", "near_threshold",
+        "draw_figures", "draw_margins", "equal_within", "heatmap_order", "margin_warnings", "margins", "near_threshold",
         "nearest_point", "open_bank", "pair", "plot_bank", "plot_margins", "review", "schema_path", "summary",
         "to_json", "validate"]
     assert all(hasattr(rv, name) for name in rv.__all__)
@@ -714,6 +714,83 @@ def test_diff_lists_the_largest_gap_differences(bank, tmp_path, truth):
     assert d["config"]["changed"] == {} and d["assignment"]["changed"] == 0
     same = json.loads(_invoke("diff", bank, bank, "--json").stdout)
     assert same["identical_content"] is True and same["gap"]["max_abs_difference"] == 0.0
+
+
+def _noise(rng, shape, size):
+    """Symmetric in the last two axes when they are equal (a gap matrix stays symmetric)."""
+    e = rng.uniform(-size, size, shape)
+    return (e + np.swapaxes(e, -1, -2)) / 2 if shape[-1] == shape[-2] else e
+
+
+def test_diff_check_passes_a_rebuild_that_differs_by_round_off(bank, tmp_path, truth):
+    """Gaps 1e-8 off, every other float 1e-12 relative off (what another BLAS or solver version
+    gives), the not-compared time constants 1e-3 off: another digest, the same bank."""
+    vals, _ = truth
+    rng = np.random.default_rng(3)
+    changes = {"/gap/matrix": vals["/gap/matrix"] + _noise(rng, vals["/gap/matrix"].shape, 1e-8)}
+    np.fill_diagonal(changes["/gap/matrix"], 0.0)
+    for key in ("/controllers/K0", "/controllers/H", "/models/A"):
+        changes[key] = vals[key] * (1 + rng.uniform(-1e-12, 1e-12, vals[key].shape))
+    for key in fmt.REBUILD_NOT_COMPARED:
+        changes[key] = vals[key] * (1 + 1e-3)
+    other = _rewrite(bank, tmp_path / "roundoff.h5", **changes)
+    res = _invoke("diff", bank, other, "--check")
+    assert res.exit_code == 0, res.output
+    assert "content     differs" in res.stdout  # not the same digest
+    assert "check       equal within tolerance" in res.stdout
+    d = json.loads(_invoke("diff", bank, other, "--check", "--json").stdout)
+    assert d["identical_content"] is False
+    assert d["check"]["equal"] is True and d["check"]["differences"] == []
+    assert d["check"]["tolerances"] == {"gap": fmt.REBUILD_GAP_TOL, "relative": fmt.REBUILD_RTOL}
+    assert _invoke("diff", bank, bank, "--check").exit_code == 0
+    # the same banks compared with tolerances below their differences
+    tight = _invoke("diff", bank, other, "--check", "--gap-tol", "1e-9", "--rtol", "0", "--json")
+    assert tight.exit_code == 1
+    listed = [x["path"] for x in json.loads(tight.stdout)["check"]["differences"]]
+    assert sorted(listed) == ["/controllers/H", "/controllers/K0", "/gap/matrix", "/models/A"]
+
+
+@pytest.mark.parametrize("key, size", [("/gap/matrix", 1e-4), ("/models/A_continuous", 1e-6)])
+def test_diff_check_fails_a_difference_beyond_tolerance_and_names_it(bank, tmp_path, truth, key, size):
+    vals, _ = truth
+    value = vals[key].copy()
+    if key == "/gap/matrix":
+        value[2, 7] = value[7, 2] = value[2, 7] + size
+    else:
+        value *= 1 + size
+    other = _rewrite(bank, tmp_path / "off.h5", **{key: value})
+    res = _invoke("diff", bank, other, "--check")
+    assert res.exit_code == 1, res.output
+    assert "check       NOT EQUAL: 1 of" in res.stdout
+    assert f"              {key}: max |B - A|" in res.stdout
+
+
+def test_diff_check_fails_another_config_and_lists_the_largest_differences(bank, bank_th3):
+    res = _invoke("diff", bank, bank_th3, "--check", "--json", "--top", "100")
+    assert res.exit_code == 1
+    c = json.loads(res.stdout)["check"]
+    assert c["equal"] is False and c["n_differences"] == len(c["differences"])
+    paths = [d["path"] for d in c["differences"]]
+    assert {"/gap@threshold", "/provenance/config_toml", "/reduction/representatives"} <= set(paths)
+    # differences of kind, shape or value first, in layout order (the config first), then the
+    # floats by how far past their tolerance
+    exact = [d["path"] for d in c["differences"] if d["difference"] is None]
+    assert paths[:len(exact)] == exact == [p for p in (it.path for it in fmt.LAYOUT) if p in exact]
+    assert exact[0] == "/provenance@config_sha256"
+    ratios = [d["difference"] / d["tolerance"] for d in c["differences"][len(exact):]]
+    assert ratios == sorted(ratios, reverse=True)
+    threshold = c["differences"][paths.index("/gap@threshold")]
+    assert threshold["what"] == "0.2 -> 0.3 (tolerance 1e-09)"
+    text = _invoke("diff", bank, bank_th3, "--check", "--top", "3")
+    assert text.exit_code == 1
+    listed = text.stdout.split("NOT EQUAL")[1].splitlines()[1:]
+    assert [ln.split(":")[0].strip() for ln in listed] == paths[:3]
+
+
+@pytest.mark.parametrize("option, value", [("--gap-tol", "-1e-6"), ("--rtol", "nan"), ("--gap-tol", "inf")])
+def test_diff_check_tolerances_must_be_finite_and_not_negative(bank, option, value):
+    line = _one_line_error(_invoke("diff", bank, bank, "--check", option, value))
+    assert line.startswith(f"error: {option}: must be a finite number >= 0"), line
 
 
 def test_pair_outside_the_envelope_says_so(bank, truth):

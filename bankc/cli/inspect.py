@@ -2,12 +2,13 @@
 
 The logic lives in :mod:`bankc.review`; this module parses options, calls it and prints
 (text, or ``--json``), mapping its errors onto exit codes.
-Exit codes: 0 ok; 1 a numerical failure (``--pair`` could not compute the gap);
-2 bad input: a missing, corrupt or foreign bank, a failed ``--validate``, a bad option.
+Exit codes: 0 ok; 1 a numerical failure (``--pair`` could not compute the gap), or
+``diff --check`` found the banks different; 2 bad input: a missing, corrupt or foreign bank, a failed ``--validate``, a bad option.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import List, Optional, Tuple
 
@@ -15,6 +16,7 @@ import typer
 
 from bankc.cli._app import app
 from bankc.compile.margins import REFINE
+from bankc.format import REBUILD_GAP_TOL, REBUILD_RTOL
 
 
 def _fail(message: str, code: int = 2):
@@ -381,29 +383,62 @@ def _diff_text(d: dict) -> None:
                    f"({p['difference']:+.3g})")
 
 
+def _check_text(c: dict) -> None:
+    tol = c["tolerances"]
+    if c["equal"]:
+        typer.echo(f"check       equal within tolerance: {c['compared']} elements compared (gap values "
+                   f"to {tol['gap']:g}, other floats to {tol['relative']:g} relative; "
+                   f"{len(c['not_compared'])} derived figures not compared)")
+        return
+    typer.secho(f"check       NOT EQUAL: {c['n_differences']} of {c['compared']} elements differ "
+                f"beyond tolerance", fg=typer.colors.RED, bold=True)
+    for d in c["differences"]:
+        typer.echo(f"              {d['path']}: {d['what']}")
+
+
 @app.command("diff")
 def diff_command(
     a: Path = typer.Argument(..., help="The first bank (A).", show_default=False),
     b: Path = typer.Argument(..., help="The second bank (B).", show_default=False),
     top: int = typer.Option(10, "--top", help="How many changed assignments and gap differences to list."),
+    check: bool = typer.Option(False, "--check",
+                               help="Exit 0 if A and B are the same bank within the tolerances "
+                                    "(same config, representatives and assignment; gaps within "
+                                    "--gap-tol, other floats within --rtol), 1 if not, listing the "
+                                    "largest differences."),
+    gap_tol: float = typer.Option(REBUILD_GAP_TOL, "--gap-tol", help="--check: largest absolute difference of a gap value."),
+    rtol: float = typer.Option(REBUILD_RTOL, "--rtol",
+                               help="--check: largest difference of any other float, relative to max(1, max |value|)."),
     as_json: bool = typer.Option(False, "--json", help="Print the diff as one JSON object on stdout."),
 ):
     """What changed from bank A to bank B: config keys, M', representatives, assignments, gaps.
 
     Points are matched by operating point, controllers by their representative's
-    operating point. Exit codes: 0 compared; 2 a missing, corrupt or foreign bank, or bad option.
+    operating point. With --check, whether A and B are the same bank but for the round-off
+    of a rebuild on another machine or BLAS (their content digests may differ). Exit codes:
+    0 compared (with --check: equal within the tolerances); 1 with --check: the banks differ;
+    2 a missing, corrupt or foreign bank, or bad option.
     """
     from bankc import review as rv
     from bankc.errors import BankError
 
     if top < 0:
         _fail(f"--top: must be >= 0, got {top}")
+    for name, value in (("--gap-tol", gap_tol), ("--rtol", rtol)):
+        if not (value >= 0 and math.isfinite(value)):
+            _fail(f"{name}: must be a finite number >= 0, got {value:g}")
     try:
         va, vb = rv.open_bank(a), rv.open_bank(b)
     except BankError as exc:
         _fail(str(exc))
     d = rv.diff(va, vb, top=top)
+    if check:
+        d["check"] = rv.equal_within(va, vb, gap_tol=gap_tol, rtol=rtol, top=top)
     if as_json:
         typer.echo(rv.to_json(d))
     else:
         _diff_text(d)
+        if check:
+            _check_text(d["check"])
+    if check and not d["check"]["equal"]:
+        raise typer.Exit(1)

@@ -15,7 +15,8 @@ Every module starts from :mod:`~bankc.review.view`::
       |                                        manifest vs schema file, load_bank, review (``--validate``)
       +-- queries  nearest_point(view, r, p) -> int, pair(view, a, b) -> dict (``--pair``),
       |            near_threshold(view, k) -> list  cross-cluster pairs nearest the threshold (``--near``)
-      +-- diff     diff(a, b) -> dict          what changed between two banks (``bankc diff``)
+      +-- diff     diff(a, b) -> dict          what changed between two banks (``bankc diff``);
+      |            equal_within(a, b) -> dict  the same bank but for round-off? (``--check``)
       +-- plots    plot_bank(view, folder) -> Figures  PNG figures (``--plot``);
       |            draw_figures(view) -> dict  the same figures, not saved
       +-- margins  margins(view, refine) -> BankMargins  disk, gain, phase and delay margins of the
@@ -35,7 +36,7 @@ Non-finite floats (an infinite time constant, an undefined peak frequency) becom
 """
 
 from bankc.review.checks import SLOW_TIME_CONSTANT, Problem, review
-from bankc.review.diff import diff
+from bankc.review.diff import diff, equal_within
 from bankc.review.margins import margin_warnings, margins
 from bankc.review.plots import (
     FIGURE_PIXELS,
@@ -68,6 +69,7 @@ __all__ = [
     "pair",
     "near_threshold",
     "diff",
+    "equal_within",
     "heatmap_order",
     "plot_bank",
     "draw_figures",

@@ -1,4 +1,5 @@
-"""``bankc diff``: what changed from one bank to another."""
+"""``bankc diff``: what changed from one bank to another (:func:`diff`), and whether two banks
+are the same bank within the round-off of a rebuild (:func:`equal_within`, ``--check``)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from bankc import format as fmt
 from bankc.review.summary import summary
 from bankc.review.view import BankView, _deg
 
-__all__ = ["diff", "SAME_POINT_RAD"]
+__all__ = ["diff", "equal_within", "SAME_POINT_RAD"]
 
 #: Two operating points closer than this on both axes (rad) are the same point.
 SAME_POINT_RAD = 1e-9
@@ -158,3 +159,95 @@ def _gap_changes(a: BankView, b: BankView, ia, ib, top: int) -> dict:
             pairs.append({"operating_points_deg": [_deg(oa[ia[p[n]]]), _deg(oa[ia[q[n]]])],
                           "a": float(ga[n]), "b": float(gb[n]), "difference": float(d[n])})
     return {"max_abs_difference": max_diff, "largest": pairs}
+
+
+def equal_within(a: BankView, b: BankView, gap_tol: float = fmt.REBUILD_GAP_TOL,
+                 rtol: float = fmt.REBUILD_RTOL, top: int = 10) -> dict:
+    """Whether banks ``a`` and ``b`` are the same bank but for round-off (``bankc diff --check``).
+
+    Every element of the content digest (the layout's elements but the build date and library
+    versions) is compared, except ``bankc.format.REBUILD_NOT_COMPARED`` (why: there). Strings
+    (the whole config among them), integers and booleans (representatives, assignment, which
+    gaps were solved) must be equal; a float element must have the same shape and the same
+    non-finite entries, and differ by at most ``gap_tol`` for the gap values
+    (``REBUILD_GAP_VALUES``), ``rtol * max(1, max |a|, max |b|)`` elsewhere. An element that
+    only one bank holds differs; so does an element this bankc does not define (a newer minor
+    format version), which it cannot compare.
+
+    Parameters
+    ----------
+    a, b : BankView
+    gap_tol : float
+        Absolute, on the gap values (default ``bankc.format.REBUILD_GAP_TOL``).
+    rtol : float
+        Relative, on every other float element (default ``bankc.format.REBUILD_RTOL``).
+    top : int
+        How many differences to list.
+
+    Returns
+    -------
+    dict
+        ``equal`` (bool), ``tolerances`` (``gap``, ``relative``), ``compared`` (the number of
+        elements compared), ``not_compared`` (paths), ``n_differences``, and ``differences``:
+        up to ``top`` elements beyond tolerance (those that differ in kind, shape or an exact
+        value first, in layout order, then the furthest past tolerance), each ``path``, ``what``
+        (a phrase), ``difference`` (largest absolute difference of a float element, else
+        None) and ``tolerance`` (that element's, else None).
+    """
+    paths = [it.path for it in fmt.LAYOUT  # layout order: the config first
+             if it.digest and it.path not in fmt.REBUILD_NOT_COMPARED
+             and (it.path in a.values or it.path in b.values)]
+    found = [d for p in paths if (d := _element_difference(p, a.values, b.values, gap_tol, rtol))]
+    found += [{"path": p, "what": "an element this bankc does not define: not compared",
+               "difference": None, "tolerance": None}
+              for p in sorted(set(a.unknown) | set(b.unknown))]
+    found.sort(key=_excess, reverse=True)  # stable: differences of kind, shape or value first
+    return {"equal": not found, "tolerances": {"gap": gap_tol, "relative": rtol},
+            "compared": len(paths), "not_compared": list(fmt.REBUILD_NOT_COMPARED),
+            "n_differences": len(found), "differences": found[:top]}
+
+
+def _element_difference(path: str, va: dict, vb: dict, gap_tol: float, rtol: float) -> dict | None:
+    """How element ``path`` differs beyond tolerance between two banks' values, or None."""
+    def differs(what, difference=None, tolerance=None):
+        return {"path": path, "what": what, "difference": difference, "tolerance": tolerance}
+
+    if path not in va or path not in vb:
+        return differs("only in A" if path in va else "only in B")
+    x, y = va[path], vb[path]
+    if fmt.BY_PATH[path].kind != "f8":
+        same = np.array_equal(x, y) if isinstance(x, np.ndarray) or isinstance(y, np.ndarray) else x == y
+        return None if same else differs(_changed(x, y))
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    if x.shape != y.shape:
+        return differs(f"shape {x.shape} -> {y.shape}")
+    fa, fb = np.isfinite(x), np.isfinite(y)
+    if not (np.array_equal(fa, fb) and np.array_equal(x[~fa], y[~fb], equal_nan=True)):
+        return differs("non-finite entries differ")
+    if not fa.any():
+        return None
+    d = float(np.abs(x[fa] - y[fa]).max())
+    scale = max(1.0, float(np.abs(x[fa]).max()), float(np.abs(y[fa]).max()))
+    tol = gap_tol if path in fmt.REBUILD_GAP_VALUES else rtol * scale
+    if d <= tol:
+        return None
+    if x.ndim == 0:
+        return differs(f"{x.item()!r} -> {y.item()!r} (tolerance {tol:.3g})", d, tol)
+    return differs(f"max |B - A| {d:.3g} > {tol:.3g}", d, tol)
+
+
+def _excess(difference: dict) -> float:
+    """How far beyond its tolerance a difference lies (inf: not a matter of tolerance)."""
+    d, tol = difference["difference"], difference["tolerance"]
+    return np.inf if d is None else (np.inf if tol == 0 else d / tol)
+
+
+def _changed(x, y) -> str:
+    """``x -> y`` for short values, else the sizes or the number of entries that differ."""
+    if isinstance(x, str) and isinstance(y, str):
+        return f"{x!r} -> {y!r}" if max(len(x), len(y)) <= 40 else "differs"
+    if np.ndim(x) == 0 and np.ndim(y) == 0:
+        return f"{np.asarray(x).item()!r} -> {np.asarray(y).item()!r}"
+    if np.shape(x) != np.shape(y):
+        return f"shape {np.shape(x)} -> {np.shape(y)}"
+    return f"{int(np.sum(np.asarray(x) != np.asarray(y)))} of {np.size(x)} entries differ"
