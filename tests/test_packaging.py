@@ -3,7 +3,9 @@ repository root) and of ``bankc-runtime`` (runtime/) and the wheel of each from 
 ``twine check --strict`` passes their metadata and README; each wheel holds every file its
 package reads at run time. The bankc wheel, installed in a fresh venv with its dependencies
 from the index and run from a folder outside the repository (so this tree cannot shadow the
-install), prints its version, builds the embedded default config and flies the bank.
+install), prints its version, builds the embedded default config and flies the bank; that
+build is the committed banks/paper.h5 but for round-off, as ``bankc diff --check`` (the check
+the README offers) says with exit 0, and a bank of another threshold fails that check.
 
 Slow: the builds fetch setuptools for their isolated environment and the venv fetches the
 dependencies the first time (their wheels are kept in pytest's cache folder, so later runs
@@ -46,6 +48,8 @@ DATA_FILES = ("bankc/data/paper.toml", "bankc/data/build-config.schema.json",
               "bankc/py.typed")
 #: What every sdist holds beside the package: the wheel is built from these.
 SDIST_MINIMUM = ("PKG-INFO", "pyproject.toml", "README.md", "LICENSE")
+#: The committed bank of the embedded config (tests/test_golden_banks.py: the same config).
+PAPER = ROOT / "banks" / "paper.h5"
 
 
 def _package_files(folder: Path) -> set[str]:
@@ -71,12 +75,13 @@ def _run(args, cwd, timeout=900) -> subprocess.CompletedProcess:
 
 @pytest.fixture(scope="module")
 def clock(request):
-    """Seconds per stage of the module, printed at its end."""
-    stages: dict[str, float] = {}
+    """Seconds per stage of the module (and notes), printed at its end."""
+    stages: dict[str, float | str] = {}
     start = time.perf_counter()
     yield stages
     stages["module total"] = time.perf_counter() - start
-    line = "test_packaging: " + ", ".join(f"{k} {v:.1f} s" for k, v in stages.items())
+    line = "test_packaging: " + ", ".join(f"{k} {v:.1f} s" if isinstance(v, float) else f"{k}: {v}"
+                                          for k, v in stages.items())
     capture = request.config.pluginmanager.get_plugin("capturemanager")  # None: -p no:capture
     with capture.global_and_fixture_disabled() if capture else contextlib.nullcontext():
         print(f"\n{line}", file=sys.stderr)
@@ -217,3 +222,39 @@ def test_the_installed_bankc_builds_the_embedded_config_and_flies_it(venv, outsi
     assert Path(r["bankc_file"]).is_relative_to(r["prefix"])  # the installed copy, not this tree
     assert r["version"] == VERSION and r["backends"] == ["c"]
     assert r["statuses"] == ["OK"] and r["finite"] and r["over_bound"] <= 1e-9
+
+
+# ---- what a rebuild reproduces ----------------------------------------------------------------
+
+def test_the_venv_s_build_is_the_committed_paper_bank_as_diff_check_says(venv, outside, built_bank, clock):
+    """The README's check, from the install: exit 0 against banks/paper.h5. The digests may
+    differ (other library versions than the committed build's); the report says whether."""
+    bankc = venv_script(venv, "bankc")
+    res = _run([bankc, "diff", PAPER, built_bank, "--check", "--json"], outside)
+    assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
+    d = json.loads(res.stdout)
+    assert d["check"]["equal"] and d["config"] == {"changed": {}, "only_a": {}, "only_b": {}}
+    assert d["representatives"]["removed_deg"] == d["representatives"]["added_deg"] == []
+    clock["paper rebuild"] = ("same content digest" if d["identical_content"] else
+                              f"digest differs, largest gap difference {d['gap']['max_abs_difference']:.2g}")
+    text = _run([bankc, "diff", PAPER, built_bank, "--check"], outside)
+    assert text.returncode == 0 and "check       equal within tolerance" in text.stdout, text.stdout
+
+
+def test_a_bank_of_another_threshold_fails_diff_check(venv, outside, clock):
+    """A real difference: the paper config at threshold 0.25 (Hamiltonian gaps, for time):
+    exit 1, naming the config and the representatives."""
+    bankc = venv_script(venv, "bankc")
+    t = time.perf_counter()
+    built = _run([bankc, "build", "-o", "other.h5", "--threshold", "0.25", "--solver", "hamiltonian",
+                  "--jobs", "2"], outside)
+    clock["bankc build (threshold 0.25)"] = time.perf_counter() - t
+    assert built.returncode == 0, built.stderr[-3000:]
+    res = _run([bankc, "diff", PAPER, "other.h5", "--check", "--json", "--top", "100"], outside)
+    assert res.returncode == 1, res.stdout[-3000:] + res.stderr[-2000:]
+    d = json.loads(res.stdout)
+    assert d["config"]["changed"] == {"gap.solver": ["sdp", "hamiltonian"], "gap.threshold": [0.2, 0.25]}
+    paths = [x["path"] for x in d["check"]["differences"]]
+    assert {"/provenance/config_toml", "/gap@threshold", "/reduction/representatives"} <= set(paths)
+    text = _run([bankc, "diff", PAPER, "other.h5", "--check"], outside)
+    assert text.returncode == 1 and "check       NOT EQUAL" in text.stdout, text.stdout
