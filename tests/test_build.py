@@ -134,3 +134,13 @@ def test_numerical_failure_exits_1(tmp_path, monkeypatch):
     res = CliRunner().invoke(app, ["build", str(cfg), "-o", str(tmp_path / "b.h5"), "-q"])
     assert res.exit_code == 1 and "numerical failure" in res.output
     assert not (tmp_path / "b.h5").exists()
+
+
+def test_the_papers_sluggish_weights_get_advice_on_what_to_build(small_bank):
+    """The embedded paper config (read literally, its loops take minutes to settle) ends its
+    build with the sluggish-loop warning, which names what to change and the config to fly."""
+    _, res = small_bank
+    slow = [w for w in res.warnings if "time constant above 1 s" in w]
+    assert slow, res.warnings
+    assert "mpc.Q" in slow[0] and "examples/flight.toml" in slow[0]
+    assert (Path(__file__).resolve().parents[1] / "examples" / "flight.toml").is_file()

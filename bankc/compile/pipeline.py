@@ -93,7 +93,9 @@ class BuildResult:
         if slow:
             tau, k = max(slow)
             out.append(f"{len(slow)} of {len(c)} controllers have a closed-loop time constant above 1 s "
-                       f"(slowest {tau:.4g} s, controller {k}): the weights make the loop sluggish")
+                       f"(slowest {tau:.4g} s, controller {k}): the weights make the loop sluggish (raise the "
+                       f"angle weights of mpc.Q against mpc.R, as examples/flight.toml does, the bank to fly; "
+                       f"docs/config.md#the-papers-weights-read-literally)")
         near = self.gaps_near_threshold
         if near:
             out.append(f"{near} model pairs have a gap within {NEAR_THRESHOLD:g} of the threshold "
