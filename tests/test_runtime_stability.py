@@ -218,3 +218,11 @@ def test_a_weak_but_real_yaw_authority_loads():
     u_max[2], u_min[2] = 0.2 * J[2], -0.2 * J[2]
     vals["/controllers/u_max"], vals["/controllers/u_min"] = u_max, u_min
     Bank.from_values(vals)  # loads (the QPs are re-checked against the box only through H, F)
+
+
+def test_the_health_messages_print_numbers_not_numpy_reprs():
+    vals = bank_values()
+    vals["/controllers/health_own_time_constant"] = np.array(vals["/controllers/health_own_time_constant"]) + 0.5
+    with pytest.raises(BankFormatError) as exc:
+        Bank.from_values(vals)
+    assert "np." not in str(exc.value) and "float64" not in str(exc.value)

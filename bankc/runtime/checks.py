@@ -411,7 +411,7 @@ def _stability(b, dims: dict, served: bool) -> None:
                   f"radius of A + B K0 = {rho:.12g} (must be < {MAX_CLOSED_LOOP_RADIUS!r}); its Q, P leave a "
                   "mode of the attitude unweighted")
         if served and not _same(float(b.health_own_time_constant[c]), time_constant(rho, Ts)):
-            b.bad("health_own_time_constant", f"controller {c}: stored {b.health_own_time_constant[c]!r} s, "
+            b.bad("health_own_time_constant", f"controller {c}: stored {float(b.health_own_time_constant[c])!r} s, "
                   f"recomputed from its model and K0 {time_constant(rho, Ts)!r} s")
     if not served:
         return
@@ -425,9 +425,9 @@ def _stability(b, dims: dict, served: bool) -> None:
                       f"serves: spectral radius of A + B K0 = {r:.12g} (must be < {MAX_CLOSED_LOOP_RADIUS!r})")
             rho = max(rho, r)
         if not _same(float(rho_st[c, j]), rho):
-            b.bad("health_spectral_radius", f"[{int(c)}, {j}] is {rho_st[c, j]!r}, recomputed {rho!r}")
+            b.bad("health_spectral_radius", f"[{int(c)}, {j}] is {float(rho_st[c, j])!r}, recomputed {rho!r}")
         if not _same(float(tau_st[c, j]), time_constant(rho, Ts)):
-            b.bad("health_time_constant", f"[{int(c)}, {j}] is {tau_st[c, j]!r}, -Ts/ln(rho) gives "
+            b.bad("health_time_constant", f"[{int(c)}, {j}] is {float(tau_st[c, j])!r}, -Ts/ln(rho) gives "
                   f"{time_constant(rho, Ts)!r}")
     served_by = np.asarray(b.assignment)[None, :] == np.arange(b.A.shape[0])[:, None]
     for name, stored in (("health_spectral_radius", rho_st), ("health_time_constant", tau_st)):
