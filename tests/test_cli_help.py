@@ -124,3 +124,16 @@ def _bank():
     from bankc.runtime import load_bank
 
     return load_bank(ROOT / "banks" / "tuned.h5")
+
+
+def test_every_option_of_every_command_is_in_the_cli_reference():
+    """docs/cli.md names each option (its long form, or the short one it shows in a synopsis),
+    so a flag such as export's --measure cannot go missing from the reference again."""
+    doc = (ROOT / "docs" / "cli.md").read_text(encoding="utf-8")
+    missing = []
+    for name, sub in ROOT_GROUP.commands.items():
+        for p in sub.params:
+            forms = [o for o in [*p.opts, *getattr(p, "secondary_opts", [])] if o.startswith("-")]
+            if forms and "--help" not in forms and not any(re.search(rf"{re.escape(o)}\b", doc) for o in forms):
+                missing.append(f"{name} {'/'.join(forms)}")
+    assert not missing, missing
