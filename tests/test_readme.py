@@ -227,8 +227,9 @@ def test_the_gap_example_prints_what_it_says():
 
 
 @pytest.mark.slow
-def test_the_python_api_block_runs(tmp_path, monkeypatch):
-    """The Python API block of docs/python-api.md as written (two SDP-free-of-caps builds), in a scratch folder."""
+def test_the_python_api_block_runs(tmp_path, monkeypatch, capsys):
+    """The Python API block of docs/python-api.md as written (two SDP-free-of-caps builds), in a
+    scratch folder; its long calls say how far they are (progress lines on stderr)."""
     (tmp_path / "examples").symlink_to(ROOT / "examples", target_is_directory=True)
     monkeypatch.chdir(tmp_path)
     ns = {}
@@ -237,6 +238,7 @@ def test_the_python_api_block_runs(tmp_path, monkeypatch):
     assert ns["gaps"].matrix.shape == (100, 100)
     assert len(ns["red"].representatives) == 19
     assert float(np.max(ns["res"].reduction.worst_case_gap)) < 0.2
+    assert capsys.readouterr().err.count("4950/4950") >= 2  # bankc.build and compute_gap_matrix
 
 
 # ---- measured figures come from the benchmark and campaign outputs ------------------------
