@@ -27,7 +27,7 @@ import threading
 from contextlib import contextmanager
 
 __all__ = ["Hold", "held_interrupts", "install_console", "take_interrupts", "command_done",
-           "interrupted_early"]
+           "interrupted_early", "call_interruptibly"]
 
 
 def _main_thread() -> bool:
@@ -107,12 +107,45 @@ def held_interrupts():
         hold.release()
 
 
+#: Seconds between the main thread's looks at a Ctrl-C while :func:`call_interruptibly` waits.
+_WAIT_SLICE = 0.05
+
+
+def call_interruptibly(fn, /, *args, **kwargs):
+    """``fn(*args, **kwargs)``, with a Ctrl-C taken within :data:`_WAIT_SLICE` s.
+
+    A long call into C that releases the GIL (HiGHS inside ``scipy.optimize.milp``: the exact
+    reduction's MILPs) keeps Python's signal handler waiting until it returns, seconds later.
+    Called in the main thread, ``fn`` runs in a daemon thread while the main thread waits in
+    short slices, so the handler runs (a ``KeyboardInterrupt`` is raised here) at once; the
+    abandoned call ends with the process. Elsewhere ``fn`` is simply called.
+    """
+    if not _main_thread():
+        return fn(*args, **kwargs)
+    box: dict = {}
+
+    def run():
+        try:
+            box["value"] = fn(*args, **kwargs)
+        except BaseException as exc:  # noqa: BLE001 -- re-raised in the caller's thread
+            box["error"] = exc
+
+    worker = threading.Thread(target=run, name=f"bankc-{getattr(fn, '__name__', 'call')}", daemon=True)
+    worker.start()
+    while worker.is_alive():
+        worker.join(_WAIT_SLICE)
+    if "error" in box:
+        raise box["error"]
+    return box["value"]
+
+
 # --- the bankc process ---------------------------------------------------------------------
 
 class _Console:
     """State of the ``bankc`` process's SIGINT handling (one per process)."""
 
     early = False  # a SIGINT came before the command started
+    taken = False  # take_interrupts installed the command's handler
 
 
 def _record_early(signum, frame) -> None:
@@ -138,15 +171,22 @@ def take_interrupts() -> None:
     if not _main_thread() or signal.getsignal(signal.SIGINT) is not _record_early:
         return
     signal.signal(signal.SIGINT, _first_interrupt)
+    _Console.taken = True
     if _Console.early:
         _first_interrupt(signal.SIGINT, None)
 
 
 def command_done() -> None:
     """When the command has ended (returned, failed or been interrupted): a later SIGINT is
-    ignored, so the process's exit (exit code, flushes, pool threads joined) is not cut."""
-    if _main_thread() and signal.getsignal(signal.SIGINT) is _first_interrupt:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    ignored and blocked, so the process's exit (exit code, flushes, pool threads joined) is
+    not cut. Only in the ``bankc`` process (after :func:`take_interrupts` took over)."""
+    if not (_main_thread() and _Console.taken):
+        return
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # ... and blocked: the interpreter's finalization puts SIGINT back to its default action,
+    # and a Ctrl-C still pending then (measured: 11 of 30 builds interrupted as their worker
+    # pool started) killed the process by the signal (exit -2) after it had printed its line
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
 
 
 def interrupted_early() -> bool:

@@ -47,6 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bankc.errors import ConfigError, NumericalError
+from bankc.interrupts import call_interruptibly
 
 __all__ = ["Reduction", "reduce_bank", "assign_nearest", "worst_case", "METHODS"]
 
@@ -204,9 +205,9 @@ def _min_cover(cover: np.ndarray, cost: np.ndarray, pinned: np.ndarray,
     options = {}
     if time_limit > 0:
         options["time_limit"] = float(time_limit)
-    res = milp(c=np.ones(K),
-               constraints=[LinearConstraint(csr_matrix(cover.astype(float)), lb=1.0, ub=np.inf)],
-               integrality=np.ones(K), bounds=Bounds(lb, 1), options=options)
+    res = call_interruptibly(  # HiGHS runs for seconds without returning to Python: Ctrl-C taken at once
+        milp, c=np.ones(K), constraints=[LinearConstraint(csr_matrix(cover.astype(float)), lb=1.0, ub=np.inf)],
+        integrality=np.ones(K), bounds=Bounds(lb, 1), options=options)
     if res.status == 0:
         y = np.round(res.x).astype(bool)
         if not cover[:, y].any(axis=1).all():
@@ -306,8 +307,8 @@ def _min_total_cost(cover: np.ndarray, cost: np.ndarray, pinned: np.ndarray, cou
     # exactly the minimum count
     A_count = hstack([csr_matrix(np.ones((1, K))), csr_matrix((1, E))])
     k = float(count)
-    res = milp(
-        c=c,
+    res = call_interruptibly(
+        milp, c=c,
         constraints=[LinearConstraint(A_assign, lb=1.0, ub=1.0), LinearConstraint(A_link, lb=-np.inf, ub=0.0),
                      LinearConstraint(A_count, lb=k, ub=k)],
         integrality=np.concatenate([np.ones(K), np.zeros(E)]),
