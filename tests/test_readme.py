@@ -11,6 +11,7 @@ Console commands run in a scratch folder holding links to the repository's ``ban
 from __future__ import annotations
 
 import math
+import os
 import re
 import shlex
 import subprocess
@@ -310,3 +311,24 @@ def test_the_stability_margins_quoted_are_the_banks(name):
     sentence = para.split(f"`banks/{name}.h5`", 1)[1][:120]
     assert f"{m['disk']:.3f}" in sentence and f"{m['gain_db']:.2f} dB, {m['phase_deg']:.1f} deg" in sentence
     assert f"{d['seconds'] * 1e3:.2f} ms ({d['samples']:.2f} samples)" in sentence
+
+
+def test_the_runtime_readme_steps_with_the_thrust_and_its_example_flies(tmp_path):
+    """runtime/README.md's example passes the collective thrust (the torque limits depend on
+    it), and runs as written on a committed bank with a state, a reference and a thrust."""
+    from bankc.runtime import load_bank
+
+    text = (ROOT / "runtime" / "README.md").read_text(encoding="utf-8")
+    code = re.search(r"```python\n(.*?)```", text, flags=re.S).group(1)
+    assert "ctl.step(x, x_ref, thrust)" in code
+    bank = load_bank(ROOT / "banks" / "flight.h5")
+    (tmp_path / "bank.h5").write_bytes((ROOT / "banks" / "flight.h5").read_bytes())
+    ns = {"x": np.radians([10.0, -5.0, 0.0, 0.0, 0.0, 0.0]), "x_ref": np.zeros(3),
+          "thrust": 1.2 * bank.hover_thrust}
+    cwd = os.getcwd()
+    try:
+        os.chdir(tmp_path)
+        exec(compile(code, "runtime/README.md", "exec"), ns)
+    finally:
+        os.chdir(cwd)
+    assert np.all(np.isfinite(ns["res"].u)) and ns["res"].status.name == "OK"
