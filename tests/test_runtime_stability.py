@@ -115,18 +115,30 @@ def test_the_stored_health_figures_do_not_vouch():
 
 
 @pytest.mark.parametrize("key, edit", [
-    ("/controllers/health_spectral_radius", lambda a: np.where(np.isnan(a), a, a * (1 - 1e-6))),
-    ("/controllers/health_time_constant", lambda a: np.where(np.isnan(a), a, a * 2.0)),
-    ("/controllers/health_own_time_constant", lambda a: a + 0.5),
+    ("/controllers/health_spectral_radius", lambda a: np.where(np.isnan(a), a, a * (1 - 1e-4))),
+    ("/controllers/health_time_constant", lambda a: np.where(np.isnan(a), a, 0.01)),
+    ("/controllers/health_own_time_constant", lambda a: np.full_like(a, 0.01)),
 ])
 def test_health_figures_that_disagree_with_the_controllers_are_refused_at_load(key, edit):
     """The stored figures must be what the bank's own models and K0 give: load_bank refuses
     what inspect --validate refuses, with the same key."""
     vals = bank_values()
     vals[key] = edit(np.array(vals[key], copy=True))
-    with pytest.raises(BankFormatError, match="recomputed|-Ts/ln") as exc:
+    with pytest.raises(BankFormatError, match="recomputed") as exc:
         Bank.from_values(vals)
     assert exc.value.key == key
+
+
+def test_health_figures_of_a_rebuild_elsewhere_still_load():
+    """Round-off of another machine: K0 1e-12 relative apart moves the time constants of the
+    nearly defective closed loops far more than the radii; the figures stand (radii compared)."""
+    vals = bank_values()
+    rng = np.random.default_rng(5)
+    vals["/controllers/health_time_constant"] = vals["/controllers/health_time_constant"] * 1.001
+    vals["/controllers/health_own_time_constant"] = vals["/controllers/health_own_time_constant"] * 1.001
+    rho = vals["/controllers/health_spectral_radius"]
+    vals["/controllers/health_spectral_radius"] = rho + np.where(np.isnan(rho), 0.0, rng.uniform(-1e-8, 1e-8, rho.shape))
+    Bank.from_values(vals)
 
 
 def test_a_health_figure_where_a_controller_does_not_serve_is_refused():
@@ -222,7 +234,7 @@ def test_a_weak_but_real_yaw_authority_loads():
 
 def test_the_health_messages_print_numbers_not_numpy_reprs():
     vals = bank_values()
-    vals["/controllers/health_own_time_constant"] = np.array(vals["/controllers/health_own_time_constant"]) + 0.5
+    vals["/controllers/health_own_time_constant"] = np.full_like(vals["/controllers/health_own_time_constant"], 0.01)
     with pytest.raises(BankFormatError) as exc:
         Bank.from_values(vals)
     assert "np." not in str(exc.value) and "float64" not in str(exc.value)

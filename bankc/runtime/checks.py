@@ -35,7 +35,7 @@ from bankc.mpc import time_constant
 from bankc.quadrotor import jacobians, zoh
 
 __all__ = ["CAPS", "MAX_HESSIAN", "MAX_CLOSED_LOOP_RADIUS", "MIN_ANGULAR_ACCELERATION", "MIN_GRID_SPACING",
-           "HEALTH_RTOL", "beyond_caps", "closed_loop_radius", "undetected_mode", "authority", "validate"]
+           "HEALTH_RHO_TOL", "beyond_caps", "closed_loop_radius", "undetected_mode", "authority", "validate"]
 
 #: Size caps of a bank the runtime flies (the compiler's config limits lie inside them).
 CAPS = {
@@ -64,8 +64,11 @@ MAX_CLOSED_LOOP_RADIUS = 1.0 - 1e-9
 #: that cannot correct the attitude (a zero box, rows that admit only u = 0), whatever the rest
 #: of the bank says.
 MIN_ANGULAR_ACCELERATION = 0.1
-#: Relative tolerance of the stored health figures against the recomputed ones.
-HEALTH_RTOL = 1e-8
+#: Largest difference between a stored health figure's spectral radius (for a time constant
+#: tau: exp(-Ts / tau)) and the one recomputed here. The eigenvalues of a nearly defective
+#: A + B K0 move by ~sqrt(round-off): a rebuild elsewhere (K0 1e-15 apart) moves rho by ~1e-8
+#: and, near rho = 1, the time constant by percents, so the radii are compared, not the times.
+HEALTH_RHO_TOL = 1e-6
 #: A mode of A counts as not decaying by itself at |lambda| >= 1 - this; it is unseen by the
 #: weights when the smallest singular value of [A - lambda I; W^1/2] is below this times
 #: max(1, |A|, |W^1/2|) (an unseen eigenvalue 1 of a Jordan block is computed ~1e-8 off).
@@ -392,17 +395,21 @@ def _detectability(b) -> None:
                   f"{np.round(v, 3).tolist()} in [roll, pitch, yaw, p, q, r]): weight the angle errors")
 
 
-def _same(stored: float, want: float) -> bool:
-    if math.isinf(stored) or math.isinf(want):
-        return stored == want
-    return abs(stored - want) <= HEALTH_RTOL * max(1.0, abs(stored), abs(want))  # False for NaN
+def _rho_of(tau: float, Ts: float) -> float:
+    """The spectral radius a time constant stands for: exp(-Ts / tau) (1 for tau = inf)."""
+    return math.exp(-Ts / tau) if tau > 0.0 else 0.0  # NaN stays NaN
+
+
+def _same_rho(stored: float, want: float) -> bool:
+    return abs(stored - want) <= HEALTH_RHO_TOL  # False for NaN
 
 
 def _stability(b, dims: dict, served: bool) -> None:
     """Each controller's K0 stabilizes its own model and the scenario models of every point
     it is assigned (a Q that weights a mix the law can hold still while the attitude drifts
-    fails here); the stored health figures then equal these spectral radii (NaN exactly
-    where a controller does not serve) and their time constants -Ts / ln(rho)."""
+    fails here); the stored health figures then stand for these spectral radii to
+    :data:`HEALTH_RHO_TOL` (a time constant tau for exp(-Ts / tau)), NaN exactly where a
+    controller does not serve."""
     S, Ts = dims["S"], b.sample_time
     for c in range(b.A.shape[0]):
         rho = closed_loop_radius(b.A[c], b.B[c], b.K0[c])
@@ -410,9 +417,11 @@ def _stability(b, dims: dict, served: bool) -> None:
             b.bad("K0", f"controller {c}'s unconstrained law does not stabilize its own model: spectral "
                   f"radius of A + B K0 = {rho:.12g} (must be < {MAX_CLOSED_LOOP_RADIUS!r}); its Q, P leave a "
                   "mode of the attitude unweighted")
-        if served and not _same(float(b.health_own_time_constant[c]), time_constant(rho, Ts)):
-            b.bad("health_own_time_constant", f"controller {c}: stored {float(b.health_own_time_constant[c])!r} s, "
-                  f"recomputed from its model and K0 {time_constant(rho, Ts)!r} s")
+        if served and not _same_rho(_rho_of(float(b.health_own_time_constant[c]), Ts), rho):
+            tau = float(b.health_own_time_constant[c])
+            b.bad("health_own_time_constant", f"controller {c}: stored {tau!r} s (spectral radius "
+                  f"{_rho_of(tau, Ts)!r}), recomputed from its model and K0 {time_constant(rho, Ts)!r} s "
+                  f"(spectral radius {rho!r}; they may differ by {HEALTH_RHO_TOL:g})")
     if not served:
         return
     rho_st, tau_st = b.health_spectral_radius, b.health_time_constant
@@ -424,11 +433,13 @@ def _stability(b, dims: dict, served: bool) -> None:
                 b.bad("K0", f"controller {int(c)} does not stabilize model {k} of point {j}, which it "
                       f"serves: spectral radius of A + B K0 = {r:.12g} (must be < {MAX_CLOSED_LOOP_RADIUS!r})")
             rho = max(rho, r)
-        if not _same(float(rho_st[c, j]), rho):
-            b.bad("health_spectral_radius", f"[{int(c)}, {j}] is {float(rho_st[c, j])!r}, recomputed {rho!r}")
-        if not _same(float(tau_st[c, j]), time_constant(rho, Ts)):
-            b.bad("health_time_constant", f"[{int(c)}, {j}] is {float(tau_st[c, j])!r}, -Ts/ln(rho) gives "
-                  f"{time_constant(rho, Ts)!r}")
+        if not _same_rho(float(rho_st[c, j]), rho):
+            b.bad("health_spectral_radius", f"[{int(c)}, {j}] is {float(rho_st[c, j])!r}, recomputed {rho!r} "
+                  f"(they may differ by {HEALTH_RHO_TOL:g})")
+        if not _same_rho(_rho_of(float(tau_st[c, j]), Ts), rho):
+            b.bad("health_time_constant", f"[{int(c)}, {j}] is {float(tau_st[c, j])!r} s, -Ts/ln(rho) of the "
+                  f"recomputed rho {rho!r} gives {time_constant(rho, Ts)!r} s (the radii they stand for may "
+                  f"differ by {HEALTH_RHO_TOL:g})")
     served_by = np.asarray(b.assignment)[None, :] == np.arange(b.A.shape[0])[:, None]
     for name, stored in (("health_spectral_radius", rho_st), ("health_time_constant", tau_st)):
         stray = np.argwhere(~served_by & ~np.isnan(stored))
