@@ -55,7 +55,11 @@ def test_every_forgery_is_refused_or_flies_safely(campaign):
     for family in ("weights not symmetric", "weights indefinite", "R not positive definite",
                    "QP inconsistent with A, B, Q, R, P", "controllers vs models", "NaN / Inf", "sample time"):
         assert all(r.verdict == "refused" for r in campaign if r.family == family), family
-    assert all(r.verdict == "safe" for r in campaign if r.family == "not read in flight")
+    # the health figures are checked at load now (they must stand for the controllers' radii)
+    unread = [r for r in campaign if r.family == "not read in flight"]
+    assert all(r.verdict == "safe" for r in unread if "health" not in r.variant)
+    assert all(r.verdict == "refused" and r.key == "/controllers/health_spectral_radius"
+               for r in unread if "health" in r.variant)
 
 
 @pytest.mark.slow  # a campaign: the slow set (README)

@@ -372,7 +372,8 @@ def f_sample_time(base, rng):
 
 
 def f_unchecked(base, rng):
-    """Elements the runtime does not read: provenance, review figures, the config text."""
+    """Elements the runtime does not read in flight: provenance, the config text, per-controller
+    weights; and the health figures, which it does not fly with but checks at load (refused)."""
     M = np.asarray(base.vals["/reduction/assignment"]).size
     Mr = ctl(base, "A").shape[0]
     return [("provenance version changed (not digested)", with_changes(base, {"/provenance@bankc_version": "0.0-forged"})),
