@@ -120,10 +120,8 @@ def solve_lmi(prob, gamma, values, params, tol: float, what: str):
     for par, val in zip(params, values):
         par.value = val
     tried = []
-    for factor in _RETRY_FACTORS:
-        t = tol * factor if factor == 1.0 else min(tol * factor, 1e-4)
-        if factor != 1.0 and t <= tol:
-            break
+    ladder = [tol] + [t for t in (min(tol * f, 1e-4) for f in _RETRY_FACTORS[1:]) if t > tol]
+    for t in ladder:
         with warnings.catch_warnings():
             # cvxpy warns "Solution may be inaccurate" on OPTIMAL_INACCURATE; we report the
             # status in NugapInfo instead
@@ -137,7 +135,7 @@ def solve_lmi(prob, gamma, values, params, tol: float, what: str):
                 continue
         if prob.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and gamma.value is not None:
             status = str(prob.status)
-            return float(gamma.value), status if factor == 1.0 else f"{status} (tol {t:g})"
+            return float(gamma.value), status if t == tol else f"{status} (tol {t:g})"
         tried.append(f"tol {t:g}: status {prob.status!r}")
     raise NumericalError(f"{what}: no Clarabel solve converged ({'; '.join(tried)})")
 
